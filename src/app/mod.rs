@@ -1,0 +1,126 @@
+//! The commands behind the CLI: each resolves its arguments into settings once, calls the
+//! library and prints. Errors carry their context up to `main`, which exits with 2.
+
+mod margin;
+mod reproduce;
+mod simulate;
+
+use anyhow::{Context, Result};
+
+use crate::cli::{Cli, Command, ControllerArgs, PlantArgs, SimArgs};
+use crate::law::{Controller, ControllerSpec, GainSpec};
+use crate::model::Model;
+use crate::sim::{Command as Signal, Flight, SimConfig};
+
+/// Exit codes: 0 success; 1 a verdict that failed (gates); 2 bad input or an error.
+pub const EXIT_OK: u8 = 0;
+pub const EXIT_ERROR: u8 = 2;
+
+/// Runs one parsed command line and returns the process exit code.
+pub fn run(cli: Cli) -> Result<u8> {
+    match cli.command {
+        Command::Simulate(args) => simulate::run(&args),
+        Command::Margin(args) => margin::run(&args),
+        Command::Reproduce(args) => reproduce::run(&args),
+    }
+}
+
+impl ControllerArgs {
+    /// The controller the flags describe, with warnings printed to stderr.
+    fn resolve(&self, model: &Model) -> Result<Controller> {
+        let gain_flags = [
+            self.eta,
+            self.beta,
+            self.norm_r,
+            self.projection_r0,
+            self.reset_threshold,
+            self.gamma_c,
+        ];
+        let gain =
+            (self.gain.is_some() || gain_flags.iter().any(Option::is_some)).then(|| GainSpec {
+                kind: self.gain.clone(),
+                eta: self.eta,
+                beta: self.beta,
+                norm_r: self.norm_r,
+                projection_r0: self.projection_r0,
+                reset_threshold: self.reset_threshold,
+                gamma_c: self.gamma_c,
+            });
+        let spec = ControllerSpec {
+            preset: Some(self.controller.clone()),
+            law: self.law.clone(),
+            gamma: self.gamma,
+            nu: self.nu,
+            sigma: self.sigma,
+            mu: self.mu,
+            gain,
+        };
+        let controller = spec.resolve().map_err(flag_names)?;
+        for warning in controller.validate(&model.design).map_err(flag_names)? {
+            eprintln!("warning: {warning}");
+        }
+        Ok(controller)
+    }
+}
+
+/// Library errors name parameters as campaign files spell them; on the command line they are
+/// flags.
+fn flag_names(e: impl std::fmt::Display) -> anyhow::Error {
+    let mut text = e.to_string();
+    for name in [
+        "reset_threshold",
+        "projection_r0",
+        "gamma_c",
+        "norm_r",
+        "gamma",
+        "sigma",
+        "beta",
+        "eta",
+        "nu",
+        "mu",
+    ] {
+        if text.starts_with(name) {
+            text = format!("--{}{}", name.replace('_', "-"), &text[name.len()..]);
+            break;
+        }
+    }
+    anyhow::anyhow!(text)
+}
+
+impl PlantArgs {
+    fn model(&self) -> Model {
+        Model::gtm_pitch(self.theta_star_scale)
+    }
+
+    fn command(&self) -> Signal {
+        Signal::step(self.step_rad)
+    }
+}
+
+impl SimArgs {
+    fn config(&self, default_duration_s: f64) -> Result<SimConfig> {
+        let duration = self.duration_s.unwrap_or(default_duration_s);
+        SimConfig::new(duration, self.dt_s, self.integrator).map_err(|e| {
+            let text = e.to_string().replace("duration_s", "--duration-s");
+            anyhow::anyhow!(text.replace("dt_s", "--dt-s"))
+        })
+    }
+}
+
+/// A flight of the paper's aircraft from the common flags.
+fn flight(
+    controller: &ControllerArgs,
+    plant: &PlantArgs,
+    delay_ms: f64,
+) -> Result<(Flight, Controller)> {
+    let model = plant.model();
+    let c = controller.resolve(&model)?;
+    let flight = Flight::new(model, c, delay_ms / 1e3, plant.command());
+    flight.validate().context("invalid flight")?;
+    Ok((flight, c))
+}
+
+/// A number for JSON: NaN and infinities become null.
+fn json_number(v: f64) -> serde_json::Value {
+    serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number)
+}

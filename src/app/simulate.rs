@@ -1,0 +1,115 @@
+//! `adaptmc simulate`: fly one closed loop, print its metrics, optionally write its trace.
+
+use anyhow::{Context, Result};
+use serde_json::json;
+
+use super::{EXIT_OK, flight, json_number};
+use crate::cli::SimulateArgs;
+use crate::metrics::{Recorder, RunMetrics};
+use crate::sim::fly;
+use crate::table::Trace;
+
+/// Default run length (s).
+const DURATION_S: f64 = 40.0;
+
+pub fn run(args: &SimulateArgs) -> Result<u8> {
+    let config = args.sim.config(DURATION_S)?;
+    let (flight, controller) = flight(&args.controller, &args.plant, args.delay_ms)?;
+    let plant = &flight.model.plant;
+    let recorder = Recorder::new(config.duration_s, plant.tracked, plant.rate);
+    let trace = args
+        .trace
+        .as_ref()
+        .map(|_| Trace::new(&plant.state_names, plant.p(), plant.m()));
+    let mut observers = (recorder, trace);
+    let flown = fly(&flight, &config, &mut observers);
+    let (recorder, trace) = observers;
+    let metrics = recorder.finish(&flown);
+    if let (Some(path), Some(trace)) = (&args.trace, trace) {
+        trace
+            .write(path)
+            .with_context(|| format!("writing the trace to {}", path.display()))?;
+    }
+    let m = plant.m();
+    if args.json {
+        let gamma: Vec<Vec<f64>> = metrics.gamma_final.chunks(m).map(<[f64]>::to_vec).collect();
+        let out = json!({
+            "controller": args.controller.controller,
+            "law": controller.to_string(),
+            "delay_ms": args.delay_ms,
+            "step_rad": args.plant.step_rad,
+            "theta_star_scale": args.plant.theta_star_scale,
+            "duration_s": config.duration_s,
+            "dt_s": config.dt_s,
+            "integrator": config.integrator.to_string(),
+            "outcome": metrics.outcome.as_str(),
+            "t_end_s": metrics.t_end_s,
+            "ise_theta": metrics.ise_theta,
+            "l2_e": metrics.l2_e,
+            "max_abs_e": metrics.max_abs_e,
+            "max_abs_theta_error_rad": metrics.max_abs_theta_error_rad,
+            "max_abs_q": metrics.max_abs_q,
+            "max_abs_u": metrics.max_abs_u,
+            "theta_final": metrics.theta_final,
+            "gamma_final": gamma,
+            "gamma_norm_final": metrics.gamma_norm_final,
+            "oscillation_growth": json_number(metrics.oscillation_growth),
+            "resets": metrics.resets,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        print_table(args, &controller.to_string(), &config, &metrics);
+    }
+    Ok(EXIT_OK)
+}
+
+fn print_table(
+    args: &SimulateArgs,
+    controller: &str,
+    config: &crate::sim::SimConfig,
+    m: &RunMetrics,
+) {
+    println!(
+        "{} = {controller}\ngtm-pitch, theta* x {}, step {} rad, delay {} ms, {} s at dt {} s ({})\n",
+        args.controller.controller,
+        args.plant.theta_star_scale,
+        args.plant.step_rad,
+        args.delay_ms,
+        config.duration_s,
+        config.dt_s,
+        config.integrator
+    );
+    let vector = |v: &[f64]| {
+        let parts: Vec<String> = v.iter().map(|x| format!("{x:.6}")).collect();
+        format!("[{}]", parts.join(", "))
+    };
+    let rows = [
+        ("outcome", m.outcome.as_str().to_string(), ""),
+        ("t_end_s", format!("{:.3}", m.t_end_s), "s"),
+        ("ise_theta", format!("{:.6e}", m.ise_theta), "rad^2 s"),
+        ("l2_e", format!("{:.6e}", m.l2_e), "sqrt(int e'e dt)"),
+        ("max_abs_e", format!("{:.6e}", m.max_abs_e), ""),
+        (
+            "max_abs_theta_error_rad",
+            format!("{:.6e}", m.max_abs_theta_error_rad),
+            "rad",
+        ),
+        ("max_abs_q", format!("{:.6e}", m.max_abs_q), "rad/s"),
+        ("max_abs_u", format!("{:.6e}", m.max_abs_u), "rad"),
+        ("theta_final", vector(&m.theta_final), ""),
+        (
+            "gamma_norm_final",
+            format!("{:.6e}", m.gamma_norm_final),
+            "Frobenius",
+        ),
+        (
+            "oscillation_growth",
+            format!("{:.4}", m.oscillation_growth),
+            "last fifth / fifth before",
+        ),
+        ("resets", m.resets.to_string(), ""),
+    ];
+    for (name, value, unit) in rows {
+        println!("  {name:<24} {value:<40} {unit}");
+    }
+}

@@ -1,0 +1,16 @@
+//! adaptmc: batch Monte Carlo robustness analysis of adaptive flight-control laws.
+//!
+//! The data flow, one module a step: [`model`] (plant, reference model, design) and [`law`]
+//! (adaptive laws and gains) make a closed loop that [`sim`] flies; [`metrics`] turns its samples
+//! into the numbers of a run; [`margin`] searches time-delay margins; [`reproduce`] checks the
+//! paper's Table 1.
+
+pub mod app;
+pub mod cli;
+pub mod law;
+pub mod margin;
+pub mod metrics;
+pub mod model;
+pub mod reproduce;
+pub mod sim;
+pub mod table;

@@ -1,0 +1,307 @@
+//! Time-delay margins: analytic for a linear loop, the optimal control modification's Γ → ∞
+//! limit, and a search by simulation for any controller.
+//!
+//! A loop u = -K x on ẋ = A x + B u(t - td) (single input) loses stability at the smallest
+//! td ≥ 0 with 1 + L(jω) e^{-jω td} = 0, L(s) = K (sI - A)⁻¹ B: at a crossover |L(jω)| = 1,
+//! td = ((arg L(jω) - π) mod 2π) / ω.
+
+use nalgebra::{Complex, DMatrix};
+use rayon::prelude::*;
+
+use crate::law::Law;
+use crate::metrics::{Recorder, RunMetrics};
+use crate::model::{Model, max_real_eigenvalue};
+use crate::sim::{Flight, SimConfig, fly};
+
+/// Errors of margin computations.
+#[derive(Debug, thiserror::Error)]
+pub enum MarginError {
+    #[error("the analytic margin needs a single-input loop, this one has {0} inputs")]
+    MultiInput(usize),
+    #[error("the Γ → ∞ limit is defined for the ocm law with nu > 0, not for {0}")]
+    NotOcm(String),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// The delay margin of a linear loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LinearMargin {
+    /// Smallest destabilising delay (s); `None` when no delay destabilises the loop
+    /// (|L| < 1 at every frequency), 0 when it is unstable without delay.
+    pub delay_s: Option<f64>,
+    /// Crossover frequency where the margin is taken (rad/s), when there is one.
+    pub crossover_rad_s: Option<f64>,
+    /// Phase margin at that crossover (degrees).
+    pub phase_margin_deg: Option<f64>,
+}
+
+/// Frequency range scanned for crossovers (rad/s), log-spaced.
+const W_MIN: f64 = 1e-4;
+const W_MAX: f64 = 1e4;
+const W_POINTS: usize = 8000;
+
+/// Delay margin of u = -K x on ẋ = A x + B u(t - td).
+pub fn linear_margin(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    k: &DMatrix<f64>,
+) -> Result<LinearMargin, MarginError> {
+    if b.ncols() != 1 {
+        return Err(MarginError::MultiInput(b.ncols()));
+    }
+    let closed = a - b * k;
+    if max_real_eigenvalue(&closed).is_none_or(|re| re >= 0.0) {
+        return Ok(LinearMargin {
+            delay_s: Some(0.0),
+            crossover_rad_s: None,
+            phase_margin_deg: None,
+        });
+    }
+    let n = a.nrows();
+    let ac = a.map(|v| Complex::new(v, 0.0));
+    let bc = b.map(|v| Complex::new(v, 0.0));
+    let kc = k.map(|v| Complex::new(v, 0.0));
+    let loop_at = |w: f64| -> Complex<f64> {
+        let si_a = DMatrix::from_diagonal_element(n, n, Complex::new(0.0, w)) - &ac;
+        let x = si_a
+            .lu()
+            .solve(&bc)
+            .expect("jω is not an eigenvalue of a Hurwitz-free scan");
+        (&kc * x)[(0, 0)]
+    };
+    let gain_minus_one = |w: f64| loop_at(w).norm() - 1.0;
+    let ratio = (W_MAX / W_MIN).powf(1.0 / (W_POINTS - 1) as f64);
+    let mut best: Option<(f64, f64, f64)> = None;
+    let mut w0 = W_MIN;
+    let mut f0 = gain_minus_one(w0);
+    for _ in 1..W_POINTS {
+        let w1 = w0 * ratio;
+        let f1 = gain_minus_one(w1);
+        if f0.signum() != f1.signum() {
+            let wc = bisect(&gain_minus_one, w0, w1);
+            let arg = loop_at(wc).arg();
+            let pm = (arg - std::f64::consts::PI).rem_euclid(std::f64::consts::TAU);
+            let td = pm / wc;
+            if best.is_none_or(|(t, _, _)| td < t) {
+                best = Some((td, wc, pm.to_degrees()));
+            }
+        }
+        (w0, f0) = (w1, f1);
+    }
+    Ok(match best {
+        Some((td, wc, pm)) => LinearMargin {
+            delay_s: Some(td),
+            crossover_rad_s: Some(wc),
+            phase_margin_deg: Some(pm),
+        },
+        None => LinearMargin {
+            delay_s: None,
+            crossover_rad_s: None,
+            phase_margin_deg: None,
+        },
+    })
+}
+
+fn bisect(f: &impl Fn(f64) -> f64, mut lo: f64, mut hi: f64) -> f64 {
+    let f_lo = f(lo);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid).signum() == f_lo.signum() {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Margin of the nominal controller (no adaptation) on the uncertain plant.
+pub fn nominal_margin(model: &Model) -> Result<LinearMargin, MarginError> {
+    let plant = &model.plant;
+    linear_margin(&plant.uncertain_a(), &plant.b, &model.design.kx)
+}
+
+/// The linear feedback the optimal control modification tends to as Γ → ∞: the bracket of
+/// eq. 9 vanishes, so Θᵀ Φ → W⁻ᵀ Bᵀ P e / ν with W = Bᵀ P Am⁻¹ B, and the loop on x has the gain
+/// Kx - W⁻ᵀ Bᵀ P / ν. Its margin bounds the law's margin from below at large Γ.
+pub fn ocm_limit_margin(model: &Model, law: Law) -> Result<LinearMargin, MarginError> {
+    let nu = match law {
+        Law::Ocm { nu } if nu > 0.0 => nu,
+        other => return Err(MarginError::NotOcm(other.name().into())),
+    };
+    let d = &model.design;
+    let w_inv_t = d
+        .bt_p_aminv_b
+        .transpose()
+        .try_inverse()
+        .ok_or_else(|| MarginError::Invalid("B' P Am^-1 B is singular".into()))?;
+    let k = &d.kx - w_inv_t * d.pb.transpose() / nu;
+    let plant = &model.plant;
+    linear_margin(&plant.uncertain_a(), &plant.b, &k)
+}
+
+/// Settings of a margin search by simulation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Search {
+    /// Largest delay tried (s).
+    pub max_s: f64,
+    /// Spacing of the first scan (s).
+    pub grid_s: f64,
+    /// Bisection stops when the bracket is this narrow (s).
+    pub resolution_s: f64,
+}
+
+impl Search {
+    pub fn validate(&self) -> Result<(), MarginError> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if !(ok(self.max_s) && ok(self.grid_s) && ok(self.resolution_s)) {
+            return Err(MarginError::Invalid(format!(
+                "margin search settings must be finite and > 0, got max {} s, grid {} s, \
+                 resolution {} s",
+                self.max_s, self.grid_s, self.resolution_s
+            )));
+        }
+        if self.grid_s > self.max_s {
+            return Err(MarginError::Invalid(
+                "the margin search grid must not be coarser than its maximum delay".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Result of a margin search.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SearchResult {
+    /// Largest delay found stable below the first unstable one (s); with `censored` it is the
+    /// largest delay tried.
+    pub margin_s: f64,
+    /// Largest grid delay found stable before the first unstable one (s), before bisection.
+    pub grid_margin_s: f64,
+    /// No delay up to `Search::max_s` was unstable: the margin is at least `margin_s`.
+    pub censored: bool,
+    /// The smallest delay found unstable (s), when one was.
+    pub first_unstable_s: Option<f64>,
+    /// Every delay flown, in order, with its metrics.
+    pub trials: Vec<(f64, RunMetrics)>,
+}
+
+/// Flies `flight` at one delay and returns its metrics.
+pub fn fly_at(flight: &Flight, config: &SimConfig, delay_s: f64) -> RunMetrics {
+    let mut f = flight.clone();
+    f.delay_s = delay_s;
+    let plant = &f.model.plant;
+    let mut recorder = Recorder::new(config.duration_s, plant.tracked, plant.rate);
+    let flown = fly(&f, config, &mut recorder);
+    recorder.finish(&flown)
+}
+
+/// Searches the delay margin of `flight` by simulation: delays 0, grid, 2 grid, ... up to the
+/// first whose run is not bounded (diverged, non-finite or with a growing oscillation), then
+/// bisection between it and the last bounded one down to the resolution. Assumes stability
+/// is lost once in the bracket; an unstable band narrower than the grid can be missed.
+pub fn search(flight: &Flight, config: &SimConfig, search: &Search) -> SearchResult {
+    let mut trials = Vec::new();
+    let stable = |d: f64, trials: &mut Vec<(f64, RunMetrics)>| {
+        let m = fly_at(flight, config, d);
+        let ok = m.outcome.is_bounded();
+        trials.push((d, m));
+        ok
+    };
+    let steps = (search.max_s / search.grid_s + 1e-9).floor() as usize;
+    let mut lo = None;
+    let mut hi = None;
+    for i in 0..=steps {
+        let d = i as f64 * search.grid_s;
+        if stable(d, &mut trials) {
+            lo = Some(d);
+        } else {
+            hi = Some(d);
+            break;
+        }
+    }
+    let Some(mut hi) = hi else {
+        return SearchResult {
+            margin_s: lo.unwrap_or(0.0),
+            grid_margin_s: lo.unwrap_or(0.0),
+            censored: true,
+            first_unstable_s: None,
+            trials,
+        };
+    };
+    let Some(mut lo) = lo else {
+        return SearchResult {
+            margin_s: 0.0,
+            grid_margin_s: 0.0,
+            censored: false,
+            first_unstable_s: Some(0.0),
+            trials,
+        };
+    };
+    let grid_margin_s = lo;
+    while hi - lo > search.resolution_s * (1.0 + 1e-9) {
+        let mid = 0.5 * (lo + hi);
+        if stable(mid, &mut trials) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    SearchResult {
+        margin_s: lo,
+        grid_margin_s,
+        censored: false,
+        first_unstable_s: Some(hi),
+        trials,
+    }
+}
+
+/// Searches several flights in parallel.
+pub fn search_all(flights: &[Flight], config: &SimConfig, s: &Search) -> Vec<SearchResult> {
+    flights.par_iter().map(|f| search(f, config, s)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_order_lag_margin_is_exact() {
+        // ẋ = -x + u, u = -k x: L = k / (s + 1), crossover ω = sqrt(k² - 1),
+        // margin (π - atan ω) / ω.
+        let k = 3.0f64;
+        let m = linear_margin(
+            &DMatrix::from_element(1, 1, -1.0),
+            &DMatrix::from_element(1, 1, 1.0),
+            &DMatrix::from_element(1, 1, k),
+        )
+        .unwrap();
+        let w = (k * k - 1.0).sqrt();
+        let expected = (std::f64::consts::PI - w.atan()) / w;
+        assert!((m.delay_s.unwrap() - expected).abs() < 1e-9, "{m:?}");
+        assert!((m.crossover_rad_s.unwrap() - w).abs() < 1e-9);
+    }
+
+    #[test]
+    fn low_gain_loop_has_no_margin_limit() {
+        let m = linear_margin(
+            &DMatrix::from_element(1, 1, -1.0),
+            &DMatrix::from_element(1, 1, 1.0),
+            &DMatrix::from_element(1, 1, 0.5),
+        )
+        .unwrap();
+        assert_eq!(m.delay_s, None);
+    }
+
+    #[test]
+    fn unstable_loop_has_zero_margin() {
+        let m = linear_margin(
+            &DMatrix::from_element(1, 1, 1.0),
+            &DMatrix::from_element(1, 1, 1.0),
+            &DMatrix::from_element(1, 1, 0.5),
+        )
+        .unwrap();
+        assert_eq!(m.delay_s, Some(0.0));
+    }
+}

@@ -1,0 +1,21 @@
+//! Tables adaptmc writes: run time histories (traces) as CSV or Parquet.
+
+mod trace;
+
+pub use trace::Trace;
+
+/// Errors writing or reading tables.
+#[derive(Debug, thiserror::Error)]
+pub enum TableError {
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("Parquet: {0}")]
+    Parquet(#[from] parquet::errors::ParquetError),
+    #[error("Arrow: {0}")]
+    Arrow(#[from] arrow::error::ArrowError),
+    #[error("{0}")]
+    Invalid(String),
+}

@@ -1,0 +1,181 @@
+//! The command line as users call it: outputs, determinism, and errors for bad flags.
+
+use crate::support::{adaptmc, adaptmc_json};
+
+#[test]
+fn simulate_json_has_the_documented_fields_and_is_stable() {
+    let args = [
+        "simulate",
+        "--controller",
+        "ocm-cov",
+        "--delay-ms",
+        "50",
+        "--step-rad",
+        "0.1",
+        "--json",
+    ];
+    let a = adaptmc_json(&args);
+    for key in [
+        "ise_theta",
+        "l2_e",
+        "max_abs_q",
+        "theta_final",
+        "gamma_final",
+        "outcome",
+        "t_end_s",
+    ] {
+        assert!(a.get(key).is_some(), "missing {key} in {a}");
+    }
+    assert_eq!(a["outcome"], "bounded");
+    assert_eq!(a["t_end_s"], 40.0);
+    assert_eq!(a["theta_final"].as_array().unwrap().len(), 3);
+    assert_eq!(a["gamma_final"].as_array().unwrap().len(), 3);
+    let b = adaptmc_json(&args);
+    for key in ["ise_theta", "l2_e", "max_abs_q", "gamma_norm_final"] {
+        let (x, y) = (a[key].as_f64().unwrap(), b[key].as_f64().unwrap());
+        assert!(
+            (x - y).abs() <= 1e-12 * x.abs().max(1e-300),
+            "{key}: {x} vs {y}"
+        );
+    }
+    assert_eq!(a, b);
+}
+
+#[test]
+fn simulate_reports_divergence_as_an_outcome() {
+    let out = adaptmc_json(&[
+        "simulate",
+        "--controller",
+        "mrac",
+        "--delay-ms",
+        "80",
+        "--json",
+    ]);
+    assert_eq!(out["outcome"], "diverged");
+    assert!(out["t_end_s"].as_f64().unwrap() < 40.0);
+}
+
+#[test]
+fn simulate_writes_csv_and_parquet_traces() {
+    let dir = tempfile::tempdir().unwrap();
+    for ext in ["csv", "parquet"] {
+        let path = dir.path().join(format!("trace.{ext}"));
+        let out = adaptmc(&[
+            "simulate",
+            "--controller",
+            "ocm",
+            "--duration-s",
+            "2",
+            "--trace",
+            path.to_str().unwrap(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(std::fs::metadata(&path).unwrap().len() > 100);
+    }
+    let csv = std::fs::read_to_string(dir.path().join("trace.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 2002);
+}
+
+#[test]
+fn margin_of_the_nominal_loop_is_the_analytic_value() {
+    let out = adaptmc_json(&["margin", "--controller", "none", "--no-search", "--json"]);
+    let td = out["analytic"]["delay_ms"].as_f64().unwrap();
+    assert!((td - 563.8).abs() <= 0.5, "{td}");
+    let wc = out["analytic"]["crossover_rad_s"].as_f64().unwrap();
+    assert!((wc - 2.90).abs() < 0.01, "{wc}");
+}
+
+#[test]
+fn margin_of_the_ocm_limit_at_nu_0_2() {
+    let out = adaptmc_json(&["margin", "--controller", "ocm", "--no-search", "--json"]);
+    let td = out["ocm_limit"]["delay_ms"].as_f64().unwrap();
+    assert!((td - 81.1).abs() <= 0.5, "{td}");
+    // The limit moves with ν as the reference values say: 113 ms at 0.3, 247 ms at 1.0.
+    for (nu, expected) in [("0.3", 113.0), ("1.0", 247.0)] {
+        let out = adaptmc_json(&[
+            "margin",
+            "--controller",
+            "ocm",
+            "--nu",
+            nu,
+            "--no-search",
+            "--json",
+        ]);
+        let td = out["ocm_limit"]["delay_ms"].as_f64().unwrap();
+        assert!((td - expected).abs() < 1.0, "nu {nu}: {td}");
+    }
+}
+
+#[test]
+fn margin_search_of_the_nominal_loop_agrees_with_the_analytic_margin() {
+    let out = adaptmc_json(&["margin", "--controller", "none", "--json"]);
+    let analytic = out["analytic"]["delay_ms"].as_f64().unwrap();
+    let found = out["search"]["margin_ms"].as_f64().unwrap();
+    let resolution = out["search"]["resolution_ms"].as_f64().unwrap();
+    assert!(
+        (found - analytic).abs() <= resolution + 0.5,
+        "{found} vs {analytic}"
+    );
+}
+
+/// Runs adaptmc with bad arguments: exit code 2, one message on stderr naming the problem.
+fn rejects(args: &[&str], expected: &str) {
+    let out = adaptmc(args);
+    assert_eq!(out.status.code(), Some(2), "{args:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains(expected), "{args:?}: {stderr}");
+    assert!(out.stdout.is_empty(), "{args:?} printed to stdout");
+}
+
+#[test]
+fn bad_flags_exit_with_2_and_say_why() {
+    let sim = ["simulate", "--controller", "ocm"];
+    let with = |extra: &[&'static str]| [&sim[..], extra].concat();
+    rejects(&with(&["--delay-ms", "-5"]), "negative");
+    rejects(&with(&["--dt-s", "0"]), "--dt-s");
+    rejects(&with(&["--dt-s", "-0.001"]), "--dt-s");
+    rejects(
+        &with(&["--dt-s", "2", "--duration-s", "1"]),
+        "longer than --duration-s",
+    );
+    rejects(&with(&["--step-rad", "NaN"]), "not finite");
+    rejects(&with(&["--gamma", "inf"]), "not finite");
+    rejects(&with(&["--delay-ms", "abc"]), "not a number");
+    rejects(
+        &with(&["--gamma", "-3"]),
+        "--gamma must be a finite number > 0",
+    );
+    rejects(
+        &with(&["--eta", "0.3"]),
+        "eta applies to the covariance gain",
+    );
+    rejects(&with(&["--law", "sigma-mod"]), "needs a value for sigma");
+    rejects(&["simulate", "--controller", "ocm-fast"], "ocm-fast");
+    rejects(
+        &["margin", "--controller", "ocm", "--grid-ms", "0"],
+        "not positive",
+    );
+}
+
+#[test]
+fn a_broken_theorem_condition_is_warned_about() {
+    let out = adaptmc(&[
+        "simulate",
+        "--controller",
+        "ocm-cov",
+        "--nu",
+        "0.1",
+        "--duration-s",
+        "1",
+    ]);
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("warning") && stderr.contains("Theorem 1"),
+        "{stderr}"
+    );
+}
