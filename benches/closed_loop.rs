@@ -3,9 +3,9 @@
 
 use adaptmc::law::{PRESETS, preset};
 use adaptmc::margin::{Search, search};
-use adaptmc::metrics::Recorder;
+use adaptmc::metrics::measure;
 use adaptmc::model::Model;
-use adaptmc::sim::{Command, Flight, Integrator, SimConfig, fly};
+use adaptmc::sim::{Command, Flight, Integrator, SimConfig};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn closed_loop(c: &mut Criterion) {
@@ -19,13 +19,7 @@ fn closed_loop(c: &mut Criterion) {
             0.05,
             Command::step(0.1),
         );
-        group.bench_function(name, |b| {
-            b.iter(|| {
-                let mut rec = Recorder::new(config.duration_s, 1, 2);
-                let flown = fly(&flight, &config, &mut rec);
-                rec.finish(&flown)
-            })
-        });
+        group.bench_function(name, |b| b.iter(|| measure(&flight, &config, &mut ())));
     }
     group.finish();
 }

@@ -20,12 +20,127 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Run a campaign: sample its scenarios, fly every controller on each in parallel, and
+    /// write the runs and summary tables (Parquet) to a run directory.
+    Run(RunArgs),
+    /// Check a campaign file without running it.
+    Validate {
+        /// The campaign file (TOML).
+        file: PathBuf,
+    },
+    /// Fly one row of a finished run again, exactly, and compare it with the stored row.
+    Replay(ReplayArgs),
+    /// List the columns of the runs table with their units and meaning.
+    Columns,
+    /// Check a run against acceptance rules: PASS, FAIL or INCONCLUSIVE for each, exit code
+    /// 0 when all pass, 1 when any fails or is inconclusive, 2 on error.
+    Gate(GateArgs),
+    /// How many runs demonstrate a failure rate below a limit at a confidence.
+    Plan(PlanArgs),
+    /// Run every campaign marked `nightly = true`, gate each against its rules and the
+    /// previous night's run, and write one JUnit file; exits as `gate` does.
+    Nightly(NightlyArgs),
     /// Fly one closed loop and print its metrics.
     Simulate(SimulateArgs),
     /// Time-delay margins of one controller: analytic, Γ → ∞ limit, and by simulation.
     Margin(MarginArgs),
     /// Reproduce a result of the paper.
     Reproduce(ReproduceArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// The campaign file (TOML), for example campaigns/smoke.toml.
+    pub file: PathBuf,
+    /// Run directory [default: results/<campaign>/<UTC time stamp>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Override the campaign's number of scenarios.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    pub samples: Option<u64>,
+    /// Override the campaign's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Worker threads [default: all cores].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
+    pub threads: Option<u64>,
+    /// Print nothing but errors (no progress, no summary).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// A run directory written by `adaptmc run`.
+    pub dir: PathBuf,
+    /// Scenario index of the row.
+    #[arg(long)]
+    pub scenario: u64,
+    /// Controller name of the row.
+    #[arg(long)]
+    pub controller: String,
+    /// Write the run's time history to FILE: .csv or .parquet.
+    #[arg(long, value_name = "FILE")]
+    pub trace: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct GateArgs {
+    /// A run directory written by `adaptmc run`.
+    pub dir: PathBuf,
+    /// Rules file with [[gate]] tables [default: the run's campaign file's [[gate]] tables].
+    #[arg(long, value_name = "FILE")]
+    pub rules: Option<PathBuf>,
+    /// Baseline run directory for `no_regression_vs` rules.
+    #[arg(long, value_name = "DIR")]
+    pub baseline: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write JUnit XML to FILE as well.
+    #[arg(long, value_name = "FILE")]
+    pub junit: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// The failure rate to demonstrate (upper bound), like 0.01.
+    #[arg(long, value_parser = finite, allow_negative_numbers = true)]
+    pub max_rate: f64,
+    /// One-sided confidence, like 0.9.
+    #[arg(long, value_parser = finite, allow_negative_numbers = true)]
+    pub confidence: f64,
+    /// Failures allowed among the runs.
+    #[arg(long, default_value_t = 0)]
+    pub allowed_failures: u64,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct NightlyArgs {
+    /// Directory of campaign files.
+    #[arg(long, default_value = "campaigns", value_name = "DIR")]
+    pub campaigns: PathBuf,
+    /// Root of the run directories: each night writes <results>/<campaign>/<date>/.
+    #[arg(long, default_value = "results", value_name = "DIR")]
+    pub results: PathBuf,
+    /// JUnit XML file [default: <results>/nightly-<date>.xml].
+    #[arg(long, value_name = "FILE")]
+    pub junit: Option<PathBuf>,
+    /// The night's date, YYYY-MM-DD [default: today, UTC].
+    #[arg(long)]
+    pub date: Option<String>,
+    /// Worker threads [default: all cores].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
+    pub threads: Option<u64>,
+    /// No progress output, only the summary lines.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// The controller: a preset, optionally with parameters changed.

@@ -6,11 +6,16 @@
 //! paper's Table 1.
 
 pub mod app;
+pub mod campaign;
 pub mod cli;
+pub mod gate;
 pub mod law;
 pub mod margin;
 pub mod metrics;
 pub mod model;
 pub mod reproduce;
+pub mod run;
 pub mod sim;
+pub mod stats;
+pub mod summary;
 pub mod table;

@@ -9,9 +9,9 @@ use nalgebra::{Complex, DMatrix};
 use rayon::prelude::*;
 
 use crate::law::Law;
-use crate::metrics::{Recorder, RunMetrics};
+use crate::metrics::{RunMetrics, measure};
 use crate::model::{Model, max_real_eigenvalue};
-use crate::sim::{Flight, SimConfig, fly};
+use crate::sim::{Flight, SimConfig};
 
 /// Errors of margin computations.
 #[derive(Debug, thiserror::Error)]
@@ -191,10 +191,7 @@ pub struct SearchResult {
 pub fn fly_at(flight: &Flight, config: &SimConfig, delay_s: f64) -> RunMetrics {
     let mut f = flight.clone();
     f.delay_s = delay_s;
-    let plant = &f.model.plant;
-    let mut recorder = Recorder::new(config.duration_s, plant.tracked, plant.rate);
-    let flown = fly(&f, config, &mut recorder);
-    recorder.finish(&flown)
+    measure(&f, config, &mut ())
 }
 
 /// Searches the delay margin of `flight` by simulation: delays 0, grid, 2 grid, ... up to the

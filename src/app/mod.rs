@@ -1,8 +1,13 @@
 //! The commands behind the CLI: each resolves its arguments into settings once, calls the
 //! library and prints. Errors carry their context up to `main`, which exits with 2.
 
+mod columns;
+mod gate;
 mod margin;
+mod nightly;
+mod replay;
 mod reproduce;
+mod run;
 mod simulate;
 
 use anyhow::{Context, Result};
@@ -19,6 +24,13 @@ pub const EXIT_ERROR: u8 = 2;
 /// Runs one parsed command line and returns the process exit code.
 pub fn run(cli: Cli) -> Result<u8> {
     match cli.command {
+        Command::Run(args) => run::run(&args),
+        Command::Validate { file } => run::validate(&file),
+        Command::Replay(args) => replay::run(&args),
+        Command::Columns => columns::run(),
+        Command::Gate(args) => gate::run(&args),
+        Command::Plan(args) => gate::plan(&args),
+        Command::Nightly(args) => nightly::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Margin(args) => margin::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
@@ -47,6 +59,7 @@ impl ControllerArgs {
                 gamma_c: self.gamma_c,
             });
         let spec = ControllerSpec {
+            name: None,
             preset: Some(self.controller.clone()),
             law: self.law.clone(),
             gamma: self.gamma,

@@ -5,8 +5,7 @@ use serde_json::json;
 
 use super::{EXIT_OK, flight, json_number};
 use crate::cli::SimulateArgs;
-use crate::metrics::{Recorder, RunMetrics};
-use crate::sim::fly;
+use crate::metrics::{RunMetrics, measure};
 use crate::table::Trace;
 
 /// Default run length (s).
@@ -16,15 +15,11 @@ pub fn run(args: &SimulateArgs) -> Result<u8> {
     let config = args.sim.config(DURATION_S)?;
     let (flight, controller) = flight(&args.controller, &args.plant, args.delay_ms)?;
     let plant = &flight.model.plant;
-    let recorder = Recorder::new(config.duration_s, plant.tracked, plant.rate);
-    let trace = args
+    let mut trace = args
         .trace
         .as_ref()
         .map(|_| Trace::new(&plant.state_names, plant.p(), plant.m()));
-    let mut observers = (recorder, trace);
-    let flown = fly(&flight, &config, &mut observers);
-    let (recorder, trace) = observers;
-    let metrics = recorder.finish(&flown);
+    let metrics = measure(&flight, &config, &mut trace);
     if let (Some(path), Some(trace)) = (&args.trace, trace) {
         trace
             .write(path)

@@ -16,6 +16,8 @@ const DEFAULT_R: f64 = 1000.0;
 #[derive(Clone, Debug, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSpec {
+    /// The controller's name in result tables (campaign files); defaults to the preset's.
+    pub name: Option<String>,
     /// One of the preset names (`none, mrac, ocm, ocm-cov, ocm-cov-beta0.5, ocm-norm`).
     pub preset: Option<String>,
     /// `none`, `mrac`, `sigma-mod`, `e-mod` or `ocm`.

@@ -115,6 +115,16 @@ mod tests {
     }
 
     #[test]
+    fn reference_bandwidth_is_the_second_order_formula() {
+        // θm / r = ωn² / (s² + 2ζωn s + ωn²): -3 dB at ωn sqrt(1 - 2ζ² + sqrt(4ζ⁴ - 4ζ² + 2)).
+        let (z, w) = (ZETA, OMEGA_N);
+        let expected =
+            w * (1.0 - 2.0 * z * z + (4.0 * z.powi(4) - 4.0 * z * z + 2.0).sqrt()).sqrt();
+        let bw = Model::gtm_pitch(1.0).design.reference_bandwidth_rad_s;
+        assert!((bw - expected).abs() < 1e-9, "{bw} vs {expected}");
+    }
+
+    #[test]
     fn uncertainty_gives_the_stated_short_period_damping() {
         // The paper: Θ* makes the short-period damping 0.095; nominal 0.405.
         let damping = |scale: f64| {

@@ -7,7 +7,7 @@
 mod gtm;
 mod lyapunov;
 
-pub use gtm::{GTM_PITCH, gtm_pitch, gtm_pitch_design};
+pub use gtm::{GTM_PITCH, OMEGA_N, ZETA, gtm_pitch, gtm_pitch_design};
 pub use lyapunov::{lyapunov, max_real_eigenvalue, residual as lyapunov_residual};
 
 use nalgebra::DMatrix;
@@ -164,6 +164,8 @@ pub struct Design {
     pub bt_p_aminv_b: DMatrix<f64>,
     /// Bᵀ Am⁻ᵀ Q Am⁻¹ B (p × p): appears in Theorem 1's condition on η.
     pub bt_aminvt_q_aminv_b: DMatrix<f64>,
+    /// The reference model's bandwidth from the first command to the tracked state (rad/s).
+    pub reference_bandwidth_rad_s: f64,
 }
 
 impl Design {
@@ -209,6 +211,7 @@ impl Design {
         let bt_p_aminv_b = b.transpose() * &p_lyap * &am_inv * b;
         let aminv_b = &am_inv * b;
         let bt_aminvt_q_aminv_b = aminv_b.transpose() * &q * &aminv_b;
+        let reference_bandwidth_rad_s = bandwidth(&am, &bm, plant.tracked);
         Ok(Design {
             kx,
             kr,
@@ -219,6 +222,7 @@ impl Design {
             pb,
             bt_p_aminv_b,
             bt_aminvt_q_aminv_b,
+            reference_bandwidth_rad_s,
         })
     }
 
@@ -229,6 +233,50 @@ impl Design {
             .symmetric_eigenvalues()
             .min()
     }
+}
+
+/// The -3 dB bandwidth of the reference model from its first input to state `tracked`: the
+/// lowest frequency where |G(jω)| falls below |G(0)| / √2. Where that is not defined (no static
+/// gain, or no roll-off in range) it is the largest eigenvalue magnitude of Am.
+fn bandwidth(am: &DMatrix<f64>, bm: &DMatrix<f64>, tracked: usize) -> f64 {
+    use nalgebra::Complex;
+    let n = am.nrows();
+    let gain = |w: f64| {
+        let si_a = DMatrix::from_diagonal_element(n, n, Complex::new(0.0, w))
+            - am.map(|v| Complex::new(v, 0.0));
+        let b = bm.column(0).map(|v| Complex::new(v, 0.0));
+        si_a.lu().solve(&b).map_or(f64::NAN, |x| x[tracked].norm())
+    };
+    let fallback = || {
+        am.clone()
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max)
+    };
+    let g0 = gain(0.0);
+    if !(g0.is_finite() && g0 > 0.0) {
+        return fallback();
+    }
+    let target = g0 / std::f64::consts::SQRT_2;
+    let (mut lo, mut w) = (0.0, 1e-4);
+    while w < 1e5 {
+        if gain(w) < target {
+            let mut hi = w;
+            for _ in 0..100 {
+                let mid = 0.5 * (lo + hi);
+                if gain(mid) < target {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            return 0.5 * (lo + hi);
+        }
+        lo = w;
+        w *= 1.05;
+    }
+    fallback()
 }
 
 /// A plant with its nominal design: everything a closed loop needs besides the law.

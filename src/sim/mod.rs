@@ -19,6 +19,9 @@ pub use delay::DelayLine;
 pub use integrator::{Integrator, Stepper, System};
 
 use nalgebra::{DMatrix, DMatrixView, DVectorView, DVectorViewMut};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 use crate::law::{Controller, GainUpdate, Law};
 use crate::model::{Basis, Model};
@@ -116,6 +119,40 @@ pub struct Flight {
     pub uncertainty_onset_s: f64,
     /// Later changes of Θ*, sorted by time (multiple sources of uncertainty).
     pub uncertainty_changes: Vec<UncertaintyChange>,
+    /// Position and rate limits between the controller and the delay.
+    pub actuator: Actuator,
+    /// Measurement noise on the state the controller and the law see.
+    pub noise: Option<SensorNoise>,
+}
+
+/// Actuator limits: |u| ≤ position limit, |u̇| ≤ rate limit (per step, |Δu| ≤ rate · dt).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Actuator {
+    pub position_limit: Option<f64>,
+    pub rate_limit: Option<f64>,
+}
+
+impl Actuator {
+    /// Limits `u` in place given the previous output `last`.
+    fn apply(&self, u: &mut [f64], last: &[f64], dt: f64) {
+        for (u, last) in u.iter_mut().zip(last) {
+            if let Some(rate) = self.rate_limit {
+                *u = u.clamp(last - rate * dt, last + rate * dt);
+            }
+            if let Some(limit) = self.position_limit {
+                *u = u.clamp(-limit, limit);
+            }
+        }
+    }
+}
+
+/// White Gaussian measurement noise, drawn once a step and held over it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SensorNoise {
+    /// Standard deviation for each state.
+    pub std: Vec<f64>,
+    /// Seed of the noise sequence; the same seed flies the same noise.
+    pub seed: u64,
 }
 
 impl Flight {
@@ -131,6 +168,8 @@ impl Flight {
             xm0: vec![0.0; n],
             uncertainty_onset_s: 0.0,
             uncertainty_changes: Vec::new(),
+            actuator: Actuator::default(),
+            noise: None,
         }
     }
 
@@ -153,6 +192,22 @@ impl Flight {
         if self.x0.iter().chain(&self.xm0).any(|v| !v.is_finite()) {
             return Err(SimError::Invalid("initial states must be finite".into()));
         }
+        for (name, limit) in [
+            ("actuator position limit", self.actuator.position_limit),
+            ("actuator rate limit", self.actuator.rate_limit),
+        ] {
+            if let Some(v) = limit.filter(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(SimError::Invalid(format!("{name} must be > 0, got {v}")));
+            }
+        }
+        if let Some(noise) = &self.noise
+            && (noise.std.len() != n || noise.std.iter().any(|v| !(v.is_finite() && *v >= 0.0)))
+        {
+            return Err(SimError::Invalid(format!(
+                "sensor noise needs {n} standard deviations >= 0, got {:?}",
+                noise.std
+            )));
+        }
         Ok(())
     }
 
@@ -173,7 +228,7 @@ pub struct Sample<'a> {
     pub xm: &'a [f64],
     /// Command r(t_k) on the first input.
     pub r: f64,
-    /// Control computed at t_k (before the delay).
+    /// Control computed at t_k, after the actuator limits and before the delay.
     pub u: &'a [f64],
     /// Control the plant receives over the step, u(t_k - td).
     pub u_plant: &'a [f64],
@@ -183,6 +238,8 @@ pub struct Sample<'a> {
     pub gamma: &'a [f64],
     /// Factor the law applies to Γ: 1 / (1 + Φᵀ R Φ) with gain normalization, else 1.
     pub gamma_scale: f64,
+    /// Θ* in effect (m × p, column-major; zero before the uncertainty's onset).
+    pub theta_star: &'a [f64],
 }
 
 /// Receives every sample of a run: metrics, traces.
@@ -192,6 +249,12 @@ pub trait Observer {
 
 impl Observer for () {
     fn observe(&mut self, _: &Sample<'_>) {}
+}
+
+impl<O: Observer> Observer for &mut O {
+    fn observe(&mut self, sample: &Sample<'_>) {
+        (**self).observe(sample);
+    }
 }
 
 impl<O: Observer> Observer for Option<O> {
@@ -270,9 +333,13 @@ struct Dynamics {
     projection_r0: Option<f64>,
     normalization_r: Option<f64>,
     command: Command,
-    /// Held over the step: the delayed control and Θ* (zero before the onset).
+    /// Held over the step: the delayed control, Θ* (zero before the onset) and the noise.
     u_plant: Vec<f64>,
     theta_star: DMatrix<f64>,
+    noise: Option<Vec<f64>>,
+    /// Φ of the true state (the plant's uncertainty) and of the measured one (the law's).
+    phi_true: Vec<f64>,
+    x_meas: Vec<f64>,
     phi: Vec<f64>,
     up: Vec<f64>,
     e: Vec<f64>,
@@ -301,13 +368,17 @@ impl System for Dynamics {
         let (dx, rest) = dy.split_at_mut(n);
         let (dxm, rest) = rest.split_at_mut(n);
         let (dtheta, dgamma) = rest.split_at_mut(m * p);
-        self.basis.eval(&y[..n], &mut self.phi);
-        let phi = DVectorView::from_slice(&self.phi, m);
+        self.basis.eval(&y[..n], &mut self.phi_true);
 
         // Plant: ẋ = A x + B [u(t - td) + Θ*ᵀ Φ(x)].
         let mut up = DVectorViewMut::from_slice(&mut self.up, p);
         up.copy_from_slice(&self.u_plant);
-        up.gemv_tr(1.0, &self.theta_star, &phi, 1.0);
+        up.gemv_tr(
+            1.0,
+            &self.theta_star,
+            &DVectorView::from_slice(&self.phi_true, m),
+            1.0,
+        );
         let mut dx = DVectorViewMut::from_slice(dx, n);
         dx.gemv(1.0, &self.a, &x, 0.0);
         dx.gemv(1.0, &self.b, &up, 1.0);
@@ -325,6 +396,22 @@ impl System for Dynamics {
             dgamma.fill(0.0);
             return;
         }
+
+        // The law sees the measured state.
+        let x = match &self.noise {
+            Some(noise) => {
+                for ((xm, x), v) in self.x_meas.iter_mut().zip(&y[..n]).zip(noise) {
+                    *xm = x + v;
+                }
+                self.basis.eval(&self.x_meas, &mut self.phi);
+                DVectorView::from_slice(&self.x_meas, n)
+            }
+            None => {
+                self.phi.copy_from_slice(&self.phi_true);
+                x
+            }
+        };
+        let phi = DVectorView::from_slice(&self.phi, m);
 
         // s = Bᵀ P e, and the law's error signal g (the bracket of eq. 9 times B).
         for (e, (xm, x)) in self.e.iter_mut().zip(xm.iter().zip(x.iter())) {
@@ -391,9 +478,12 @@ struct ClosedLoop {
     y: Vec<f64>,
     gamma_before: Vec<f64>,
     u: Vec<f64>,
+    /// The actuator's output of the step before, for the rate limit.
+    u_last: Vec<f64>,
     kx: DMatrix<f64>,
     kr0: Vec<f64>,
     reset_armed: bool,
+    noise: Option<(Vec<f64>, ChaCha8Rng)>,
 }
 
 impl ClosedLoop {
@@ -424,6 +514,9 @@ impl ClosedLoop {
             command: flight.command.clone(),
             u_plant: vec![0.0; p],
             theta_star: DMatrix::zeros(m, p),
+            noise: flight.noise.as_ref().map(|_| vec![0.0; n]),
+            phi_true: vec![0.0; m],
+            x_meas: vec![0.0; n],
             phi: vec![0.0; m],
             up: vec![0.0; p],
             e: vec![0.0; n],
@@ -439,17 +532,36 @@ impl ClosedLoop {
             y,
             gamma_before: vec![0.0; m * m],
             u: vec![0.0; p],
+            u_last: vec![0.0; p],
             kx: design.kx.clone(),
             kr0: design.kr.column(0).iter().copied().collect(),
             reset_armed: true,
+            noise: flight
+                .noise
+                .as_ref()
+                .map(|n| (n.std.clone(), ChaCha8Rng::seed_from_u64(n.seed))),
         }
     }
 
-    /// u = -Kx x + Kr r - Θᵀ Φ(x), written into `self.u`.
+    /// Draws this step's measurement noise into the dynamics and the measured state.
+    fn measure(&mut self) {
+        let n = self.dyn_.dims.n;
+        self.dyn_.x_meas.copy_from_slice(&self.y[..n]);
+        if let (Some((std, rng)), Some(noise)) = (&mut self.noise, &mut self.dyn_.noise) {
+            for ((v, s), x) in noise.iter_mut().zip(std.iter()).zip(&mut self.dyn_.x_meas) {
+                let z: f64 = rng.sample(StandardNormal);
+                *v = s * z;
+                *x += *v;
+            }
+        }
+    }
+
+    /// u = -Kx x + Kr r - Θᵀ Φ(x) of the measured state, written into `self.u`.
     fn control(&mut self, r: f64) {
         let Layout { n, m, p } = self.dyn_.dims;
-        let x = DVectorView::from_slice(&self.y[..n], n);
-        self.dyn_.basis.eval(&self.y[..n], &mut self.dyn_.phi);
+        self.measure();
+        let x = DVectorView::from_slice(&self.dyn_.x_meas, n);
+        self.dyn_.basis.eval(&self.dyn_.x_meas, &mut self.dyn_.phi);
         let phi = DVectorView::from_slice(&self.dyn_.phi, m);
         let theta = DMatrixView::from_slice(&self.y[2 * n..2 * n + m * p], m, p);
         let mut u = DVectorViewMut::from_slice(&mut self.u, p);
@@ -469,8 +581,14 @@ impl ClosedLoop {
         let mut stop = Stop::Completed;
         for k in 0..=steps {
             let t = k as f64 * dt;
+            match flight.theta_star_at(t) {
+                Some(ts) => self.dyn_.theta_star.copy_from(ts),
+                None => self.dyn_.theta_star.fill(0.0),
+            }
             let r = flight.command.value(t);
             self.control(r);
+            flight.actuator.apply(&mut self.u, &self.u_last, dt);
+            self.u_last.copy_from_slice(&self.u);
             self.delay.push(&self.u, &mut self.dyn_.u_plant);
             observer.observe(&Sample {
                 t,
@@ -482,6 +600,7 @@ impl ClosedLoop {
                 theta: &self.y[dims.theta()..g0],
                 gamma: &self.y[g0..],
                 gamma_scale: Dynamics::normalizer(self.dyn_.normalization_r, &self.dyn_.phi),
+                theta_star: self.dyn_.theta_star.as_slice(),
             });
             if k == steps || stop == Stop::Diverged {
                 return Flown {
@@ -489,10 +608,6 @@ impl ClosedLoop {
                     t_end_s: t,
                     resets,
                 };
-            }
-            match flight.theta_star_at(t) {
-                Some(ts) => self.dyn_.theta_star.copy_from(ts),
-                None => self.dyn_.theta_star.fill(0.0),
             }
             self.gamma_before.copy_from_slice(&self.y[g0..]);
             self.stepper.step(&mut self.dyn_, t, &mut self.y, dt);

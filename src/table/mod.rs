@@ -1,5 +1,9 @@
-//! Tables adaptmc writes: run time histories (traces) as CSV or Parquet.
+//! Tables adaptmc writes: the runs table and the summary of a campaign as Parquet, and run
+//! time histories (traces) as CSV or Parquet.
 
+pub mod read;
+pub mod runs;
+pub mod summary;
 mod trace;
 
 pub use trace::Trace;

@@ -1,5 +1,6 @@
 //! Integration tests, one binary, modules by topic.
 
+mod campaign;
 mod cli;
 mod laws;
 mod support;

@@ -1,0 +1,148 @@
+//! `adaptmc replay`: one row of a finished run flown again from its scenario, compared column
+//! by column with the stored row.
+
+use anyhow::{Context, Result, bail};
+use serde_json::json;
+
+use super::{EXIT_OK, json_number};
+use crate::campaign::Campaign;
+use crate::cli::ReplayArgs;
+use crate::run::{RUNS_FILE, fly_one, read_manifest};
+use crate::table::Trace;
+use crate::table::runs::{COLUMNS, Row, batch, find_row};
+
+/// Exit code when the replay differs from the stored row.
+const EXIT_MISMATCH: u8 = 1;
+
+pub fn run(args: &ReplayArgs) -> Result<u8> {
+    let manifest = read_manifest(&args.dir)?;
+    let source_path = args.dir.join("campaign.toml");
+    let text = std::fs::read_to_string(&source_path)
+        .with_context(|| format!("reading {}", source_path.display()))?;
+    let mut campaign = Campaign::from_toml(&source_path.display().to_string(), &text)?;
+    if campaign.sha256 != manifest.campaign_sha256 {
+        bail!(
+            "{} does not match the manifest's campaign_sha256: the run directory was changed",
+            source_path.display()
+        );
+    }
+    campaign.samples = manifest.samples;
+    campaign.seed = manifest.seed;
+    let c = campaign
+        .controllers
+        .iter()
+        .position(|c| c.name == args.controller)
+        .with_context(|| {
+            let names: Vec<&str> = campaign
+                .controllers
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect();
+            format!(
+                "--controller {} is not in this run; it has {}",
+                args.controller,
+                names.join(", ")
+            )
+        })?;
+    let index = args.scenario as usize;
+    if index >= campaign.samples {
+        bail!(
+            "--scenario {index} is out of range: this run has scenarios 0 to {}",
+            campaign.samples - 1
+        );
+    }
+    let sampler = campaign.sampler()?;
+    let scenario = campaign.scenario(&sampler, index);
+    let plant = &campaign.model.plant;
+    let mut trace = args
+        .trace
+        .as_ref()
+        .map(|_| Trace::new(&plant.state_names, plant.p(), plant.m()));
+    let result = fly_one(&campaign, &scenario, c, &mut trace);
+    let metrics = &result.metrics;
+    if let (Some(path), Some(trace)) = (&args.trace, trace) {
+        trace
+            .write(path)
+            .with_context(|| format!("writing the trace to {}", path.display()))?;
+    }
+    let row = Row {
+        campaign: &campaign.name,
+        run_id: &manifest.run_id,
+        seed: campaign.seed,
+        scenario: &scenario,
+        controller: &campaign.controllers[c].name,
+        command_kind: campaign.command.kind.name(),
+        reset_threshold: campaign.reset_threshold(&scenario, c),
+        metrics,
+        failure: result.failure.clone(),
+        delay_margin: result.delay_margin,
+    };
+    let replayed = batch(&[row])?;
+    let stored = find_row(&args.dir.join(RUNS_FILE), index as i64, &args.controller)?
+        .with_context(|| {
+            format!(
+                "no stored row for scenario {index}, controller {}",
+                args.controller
+            )
+        })?;
+    let differences: Vec<&str> = COLUMNS
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| stored.column(*i) != replayed.column(*i))
+        .map(|(_, c)| c.name)
+        .collect();
+    if args.json {
+        let out = json!({
+            "scenario": index,
+            "controller": args.controller,
+            "outcome": metrics.outcome.as_str(),
+            "failed": result.failure.is_some(),
+            "delay_margin_ms": result.delay_margin.map(|(m, _)| m),
+            "t_end_s": metrics.t_end_s,
+            "ise_theta": metrics.ise_theta,
+            "l2_e": metrics.l2_e,
+            "max_abs_e": metrics.max_abs_e,
+            "max_abs_theta_error_rad": metrics.max_abs_theta_error_rad,
+            "max_abs_q": metrics.max_abs_q,
+            "max_abs_u": metrics.max_abs_u,
+            "gamma_norm_final": metrics.gamma_norm_final,
+            "oscillation_growth": json_number(metrics.oscillation_growth),
+            "matches_stored_row": differences.is_empty(),
+            "differences": differences,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!(
+            "scenario {index}, controller {}: delay {} ms, theta* x {:.4}, step {:.4} rad\n",
+            args.controller, scenario.delay_ms, scenario.theta_star_scale, scenario.step_rad
+        );
+        println!("  {:<24} {:>24} {:>24}", "column", "stored", "replayed");
+        for (i, column) in COLUMNS.iter().enumerate() {
+            let show = |b: &arrow::array::RecordBatch| {
+                arrow::util::display::array_value_to_string(b.column(i), 0)
+                    .unwrap_or_else(|_| "?".into())
+            };
+            let mark = if differences.contains(&column.name) {
+                "  <- differs"
+            } else {
+                ""
+            };
+            println!(
+                "  {:<24} {:>24} {:>24}{mark}",
+                column.name,
+                show(&stored),
+                show(&replayed)
+            );
+        }
+        if differences.is_empty() {
+            println!("\nthe replay matches the stored row exactly");
+        } else {
+            println!("\nthe replay differs in: {}", differences.join(", "));
+        }
+    }
+    Ok(if differences.is_empty() {
+        EXIT_OK
+    } else {
+        EXIT_MISMATCH
+    })
+}

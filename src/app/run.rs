@@ -1,0 +1,158 @@
+//! `adaptmc run` and `adaptmc validate`: a campaign file run, or only checked.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+
+use super::EXIT_OK;
+use crate::campaign::{self, Campaign};
+use crate::cli::RunArgs;
+use crate::run::{self, ProgressMode, RunOptions};
+use crate::summary::ControllerSummary;
+
+/// Default root of run directories.
+const RESULTS: &str = "results";
+
+pub fn run(args: &RunArgs) -> Result<u8> {
+    let mut campaign = load(&args.file)?;
+    if let Some(samples) = args.samples {
+        campaign.samples = samples as usize;
+    }
+    if let Some(seed) = args.seed {
+        campaign.seed = seed;
+    }
+    // Check the sampler before anything is written (Sobol has a sample limit).
+    campaign
+        .sampler()
+        .map_err(|e| anyhow::anyhow!("{}: campaign.sampler: {e}", args.file.display()))?;
+    let run_id = run::new_run_id();
+    let out = match &args.out {
+        Some(dir) => dir.clone(),
+        None => fresh_dir(&Path::new(RESULTS).join(&campaign.name).join(&run_id)),
+    };
+    if !args.quiet {
+        eprintln!(
+            "running {}: {} scenarios x {} controllers = {} runs into {}",
+            campaign.name,
+            campaign.samples,
+            campaign.controllers.len(),
+            campaign.runs(),
+            out.display()
+        );
+    }
+    let options = RunOptions {
+        out,
+        run_id,
+        threads: args.threads.map(|t| t as usize),
+        progress: if args.quiet {
+            ProgressMode::Quiet
+        } else {
+            ProgressMode::Auto
+        },
+    };
+    let report = run::run(&campaign, &options)?;
+    if !args.quiet {
+        println!(
+            "results: {}\n{} runs in {:.1} s on {} threads ({:.0} runs/s)\n",
+            report.out.display(),
+            report.manifest.runs,
+            report.elapsed_s,
+            report.manifest.threads,
+            report.manifest.runs as f64 / report.elapsed_s.max(1e-9)
+        );
+        print_summary(&report.summaries);
+    }
+    Ok(EXIT_OK)
+}
+
+/// Loads a campaign and prints its warnings.
+pub(super) fn load(path: &Path) -> Result<Campaign> {
+    let campaign = campaign::load(path)?;
+    for warning in &campaign.warnings {
+        eprintln!("warning: {}: {warning}", path.display());
+    }
+    Ok(campaign)
+}
+
+/// `dir`, or `dir-2`, `dir-3`, ... when it exists (two runs in one second).
+pub(super) fn fresh_dir(dir: &Path) -> PathBuf {
+    let mut candidate = dir.to_path_buf();
+    let mut k = 2;
+    while candidate.exists() {
+        candidate = PathBuf::from(format!("{}-{k}", dir.display()));
+        k += 1;
+    }
+    candidate
+}
+
+/// The per-controller summary as a table.
+pub(super) fn print_summary(summaries: &[ControllerSummary]) {
+    let Some(first) = summaries.first() else {
+        return;
+    };
+    let ci = format!("{:.0}% CI", first.confidence * 100.0);
+    println!(
+        "{:<18} {:>6} {:>8} {:>8} {:>19}  {:>7} {:>7} {:>8} {:>7}  {:>13} {:>13}",
+        "controller",
+        "runs",
+        "failures",
+        "rate",
+        ci,
+        "bounded",
+        "growing",
+        "diverged",
+        "nonfin",
+        "ise_theta p50",
+        "max|th err| p99"
+    );
+    for s in summaries {
+        let q = |metric: &str, i: usize| {
+            let m = crate::summary::METRICS
+                .iter()
+                .position(|n| *n == metric)
+                .expect("a summary metric");
+            s.quantiles[m][i].map_or("-".to_string(), |v| format!("{v:.4e}"))
+        };
+        println!(
+            "{:<18} {:>6} {:>8} {:>8.4} {:>19}  {:>7} {:>7} {:>8} {:>7}  {:>13} {:>13}",
+            s.controller,
+            s.runs,
+            s.failures,
+            s.failure_rate,
+            format!("[{:.4}, {:.4}]", s.failure_rate_lower, s.failure_rate_upper),
+            s.outcomes[0],
+            s.outcomes[1],
+            s.outcomes[2],
+            s.outcomes[3],
+            q("ise_theta", 0),
+            q("max_abs_theta_error_rad", 2),
+        );
+    }
+}
+
+pub fn validate(file: &Path) -> Result<u8> {
+    let c = load(file)?;
+    c.sampler()
+        .map_err(|e| anyhow::anyhow!("{}: campaign.sampler: {e}", file.display()))?;
+    println!(
+        "{}: ok\n  campaign {}: {} scenarios x {} controllers = {} runs, seed {}, sampler {}",
+        file.display(),
+        c.name,
+        c.samples,
+        c.controllers.len(),
+        c.runs(),
+        c.seed,
+        c.sampler
+    );
+    println!(
+        "  sim: {} s at dt {} s ({}), {} sampled dimensions",
+        c.sim.duration_s,
+        c.sim.dt_s,
+        c.sim.integrator,
+        c.dimensions()
+    );
+    for nc in &c.controllers {
+        println!("  controller {}: {}", nc.name, nc.controller);
+    }
+    Ok(EXIT_OK)
+}

@@ -1,0 +1,109 @@
+//! JUnit XML for CI servers: a test suite per campaign run, a test case per (rule, controller).
+//! FAIL and INCONCLUSIVE are failures (with their numbers), SKIP is skipped.
+
+use std::fmt::Write;
+
+use super::{Status, Verdict};
+
+/// Escapes text for XML attributes and content.
+fn escape(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for ch in s.chars() {
+        match ch {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            // Control characters are not allowed in XML 1.0.
+            c if (c as u32) < 0x20 && !matches!(c, '\n' | '\t' | '\r') => out.push(' '),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// A JUnit document with one suite per `(suite name, verdicts)`.
+pub fn junit_xml(suites: &[(String, Vec<Verdict>)]) -> String {
+    let count = |vs: &[Verdict], s: &[Status]| vs.iter().filter(|v| s.contains(&v.status)).count();
+    let all: Vec<Verdict> = suites.iter().flat_map(|(_, v)| v.clone()).collect();
+    let mut xml = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+    let _ = writeln!(
+        xml,
+        "<testsuites name=\"adaptmc gate\" tests=\"{}\" failures=\"{}\" errors=\"0\" skipped=\"{}\">",
+        all.len(),
+        count(&all, &[Status::Fail, Status::Inconclusive]),
+        count(&all, &[Status::Skip])
+    );
+    for (name, verdicts) in suites {
+        let _ = writeln!(
+            xml,
+            "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{}\" errors=\"0\" skipped=\"{}\">",
+            escape(name),
+            verdicts.len(),
+            count(verdicts, &[Status::Fail, Status::Inconclusive]),
+            count(verdicts, &[Status::Skip])
+        );
+        for v in verdicts {
+            let case = format!("rule {} [{}] {}", v.rule, v.controller, v.label);
+            let _ = write!(
+                xml,
+                "    <testcase classname=\"adaptmc.gate.{}\" name=\"{}\" time=\"0\"",
+                escape(name),
+                escape(&case)
+            );
+            let message = format!("{}: {}", v.status, v.detail);
+            match v.status {
+                Status::Pass => {
+                    let _ = writeln!(
+                        xml,
+                        ">\n      <system-out>{}</system-out>\n    </testcase>",
+                        escape(&message)
+                    );
+                }
+                Status::Skip => {
+                    let _ = writeln!(
+                        xml,
+                        ">\n      <skipped message=\"{}\"/>\n    </testcase>",
+                        escape(&message)
+                    );
+                }
+                Status::Fail | Status::Inconclusive => {
+                    let _ = writeln!(
+                        xml,
+                        ">\n      <failure type=\"{}\" message=\"{}\">{}</failure>\n    </testcase>",
+                        v.status,
+                        escape(&message),
+                        escape(&message)
+                    );
+                }
+            }
+        }
+        xml.push_str("  </testsuite>\n");
+    }
+    xml.push_str("</testsuites>\n");
+    xml
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn escapes_markup_in_names_and_messages() {
+        assert_eq!(escape("a <= b & \"c\""), "a &lt;= b &amp; &quot;c&quot;");
+        let v = Verdict {
+            rule: 1,
+            label: "failure_rate <= 0.01".into(),
+            controller: "ocm<cov>".into(),
+            status: Status::Fail,
+            value: Some(0.5),
+            bound: None,
+            limit: Some(0.01),
+            detail: "5 & 10".into(),
+        };
+        let xml = junit_xml(&[("smoke".into(), vec![v])]);
+        assert!(xml.contains("ocm&lt;cov&gt;") && xml.contains("5 &amp; 10"));
+        assert!(!xml.contains("<= 0.01"));
+    }
+}

@@ -1,0 +1,119 @@
+//! Reading a run directory's runs table back, for gates and comparisons.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::path::Path;
+
+use arrow::array::{Array, BooleanArray, Float64Array, Int64Array, StringArray};
+use arrow::datatypes::DataType;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
+use super::TableError;
+
+/// The columns of a runs table that verdicts need, for every row in file order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunsTable {
+    pub controller: Vec<String>,
+    pub scenario: Vec<i64>,
+    pub failed: Vec<bool>,
+    /// Every floating-point column by name; null as `None`.
+    pub floats: BTreeMap<String, Vec<Option<f64>>>,
+}
+
+impl RunsTable {
+    /// Reads every `runs/*.parquet` of the run directory `dir`.
+    pub fn read(dir: &Path) -> Result<Self, TableError> {
+        let runs = dir.join("runs");
+        let io = |source| TableError::Io {
+            path: runs.display().to_string(),
+            source,
+        };
+        let mut files: Vec<_> = std::fs::read_dir(&runs)
+            .map_err(io)?
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|e| e == "parquet"))
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(TableError::Invalid(format!(
+                "{} holds no .parquet file: is this a complete run directory?",
+                runs.display()
+            )));
+        }
+        let mut table = RunsTable::default();
+        for file in files {
+            table.append(&file)?;
+        }
+        Ok(table)
+    }
+
+    fn append(&mut self, path: &Path) -> Result<(), TableError> {
+        let bad = |what: &str| TableError::Invalid(format!("{}: {what}", path.display()));
+        let file = File::open(path).map_err(|source| TableError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        for batch in ParquetRecordBatchReaderBuilder::try_new(file)?.build()? {
+            let batch = batch?;
+            let typed = |name: &str| {
+                batch
+                    .column_by_name(name)
+                    .ok_or_else(|| bad(&format!("no column {name}: not a runs table")))
+            };
+            let controller = typed("controller")?
+                .as_any()
+                .downcast_ref::<StringArray>()
+                .ok_or_else(|| bad("controller is not a string column"))?;
+            let scenario = typed("scenario")?
+                .as_any()
+                .downcast_ref::<Int64Array>()
+                .ok_or_else(|| bad("scenario is not an Int64 column"))?;
+            let failed = typed("failed")?
+                .as_any()
+                .downcast_ref::<BooleanArray>()
+                .ok_or_else(|| bad("failed is not a boolean column"))?;
+            for i in 0..batch.num_rows() {
+                self.controller.push(controller.value(i).to_string());
+                self.scenario.push(scenario.value(i));
+                self.failed.push(failed.value(i));
+            }
+            for (field, column) in batch.schema().fields().iter().zip(batch.columns()) {
+                if field.data_type() != &DataType::Float64 {
+                    continue;
+                }
+                let values = column
+                    .as_any()
+                    .downcast_ref::<Float64Array>()
+                    .expect("a Float64 column");
+                self.floats
+                    .entry(field.name().clone())
+                    .or_default()
+                    .extend(values.iter());
+            }
+        }
+        Ok(())
+    }
+
+    pub fn rows(&self) -> usize {
+        self.controller.len()
+    }
+
+    /// Controller names in order of first appearance.
+    pub fn controllers(&self) -> Vec<String> {
+        let mut names: Vec<String> = Vec::new();
+        for c in &self.controller {
+            if !names.contains(c) {
+                names.push(c.clone());
+            }
+        }
+        names
+    }
+
+    /// Row indices of one controller.
+    pub fn rows_of(&self, controller: &str) -> Vec<usize> {
+        (0..self.rows())
+            .filter(|&i| self.controller[i] == controller)
+            .collect()
+    }
+}
