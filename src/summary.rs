@@ -1,9 +1,10 @@
 //! The per-controller summary of a campaign run: failure rate with exact Clopper–Pearson
-//! bounds, outcome counts, and quantiles of the main metrics.
+//! bounds, outcome counts and quantiles of every metric; and the paired comparison of every two
+//! controllers on the same scenarios.
 
 use crate::metrics::{Outcome, RunMetrics};
 use crate::run::RunResult;
-use crate::stats::{clopper_pearson, quantiles};
+use crate::stats::{clopper_pearson, mcnemar_exact, median_paired_difference, quantiles};
 
 /// Metrics whose quantiles the summary reports: every scalar metric of a run, and the delay
 /// margin (null when not searched).
@@ -18,8 +19,18 @@ pub const METRICS: [&str; RunMetrics::NAMES.len() + 1] = {
     names
 };
 
-/// Quantiles the summary reports, with their column suffixes.
-pub const QUANTILES: [(&str, f64); 4] = [("p50", 0.5), ("p90", 0.9), ("p99", 0.99), ("max", 1.0)];
+/// Quantiles the summary reports, with their column suffixes: the low ones matter for margins,
+/// the high ones for errors.
+pub const QUANTILES: [(&str, f64); 8] = [
+    ("min", 0.0),
+    ("p05", 0.05),
+    ("p10", 0.1),
+    ("p50", 0.5),
+    ("p90", 0.9),
+    ("p95", 0.95),
+    ("p99", 0.99),
+    ("max", 1.0),
+];
 
 /// Outcomes counted, in column order.
 pub const OUTCOMES: [Outcome; 4] = [
@@ -42,7 +53,7 @@ pub struct ControllerSummary {
     /// Runs of each outcome, in the order of [`OUTCOMES`].
     pub outcomes: [u64; 4],
     /// For each of [`METRICS`], its quantiles in the order of [`QUANTILES`].
-    pub quantiles: Vec<[Option<f64>; 4]>,
+    pub quantiles: Vec<Vec<Option<f64>>>,
 }
 
 /// Collects the runs of one controller.
@@ -51,7 +62,10 @@ pub struct Accumulator {
     runs: u64,
     failures: u64,
     outcomes: [u64; 4],
+    /// Per metric of [`METRICS`], the values in scenario order (NaN where it does not apply).
     values: Vec<Vec<f64>>,
+    /// Whether each run failed, in scenario order.
+    failed: Vec<bool>,
 }
 
 impl Accumulator {
@@ -61,6 +75,7 @@ impl Accumulator {
         }
         self.runs += 1;
         self.failures += u64::from(run.failure.is_some());
+        self.failed.push(run.failure.is_some());
         let i = OUTCOMES
             .iter()
             .position(|o| *o == run.metrics.outcome)
@@ -80,8 +95,7 @@ impl Accumulator {
         let quantiles = (0..METRICS.len())
             .map(|i| {
                 let values = self.values.get(i).map_or(&[][..], Vec::as_slice);
-                let q = quantiles(values, &qs);
-                [q[0], q[1], q[2], q[3]]
+                quantiles(values, &qs)
             })
             .collect();
         ControllerSummary {
@@ -100,4 +114,67 @@ impl Accumulator {
             quantiles,
         }
     }
+}
+
+/// Two controllers compared on the same scenarios (common random numbers).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PairComparison {
+    pub a: String,
+    pub b: String,
+    pub scenarios: u64,
+    pub both_failed: u64,
+    pub only_a_failed: u64,
+    pub only_b_failed: u64,
+    /// Two-sided exact McNemar p-value of the discordant failures.
+    pub mcnemar_p: f64,
+    /// Median over scenarios of (a - b), where both have a value.
+    pub median_diff_delay_margin_ms: Option<f64>,
+    pub median_diff_ise_theta: Option<f64>,
+}
+
+impl ControllerSummary {
+    /// Quantile `suffix` (of [`QUANTILES`]) of `metric`.
+    pub fn quantile(&self, metric: &str, suffix: &str) -> Option<f64> {
+        let m = METRICS.iter().position(|n| *n == metric)?;
+        let q = QUANTILES.iter().position(|(s, _)| *s == suffix)?;
+        self.quantiles[m][q]
+    }
+}
+
+impl Accumulator {
+    fn metric(&self, name: &str) -> &[f64] {
+        let i = METRICS
+            .iter()
+            .position(|n| *n == name)
+            .expect("a listed metric");
+        self.values.get(i).map_or(&[], Vec::as_slice)
+    }
+}
+
+/// Compares every two controllers; `names` go with `accumulators`.
+pub fn compare_pairs(names: &[String], accumulators: &[Accumulator]) -> Vec<PairComparison> {
+    let mut pairs = Vec::new();
+    for i in 0..accumulators.len() {
+        for j in i + 1..accumulators.len() {
+            let (a, b) = (&accumulators[i], &accumulators[j]);
+            let pair = a.failed.iter().zip(&b.failed);
+            let count = |f: fn(bool, bool) -> bool| {
+                pair.clone().filter(|(x, y)| f(**x, **y)).count() as u64
+            };
+            let (only_a, only_b) = (count(|x, y| x && !y), count(|x, y| !x && y));
+            let median = |name| median_paired_difference(a.metric(name), b.metric(name));
+            pairs.push(PairComparison {
+                a: names[i].clone(),
+                b: names[j].clone(),
+                scenarios: a.failed.len() as u64,
+                both_failed: count(|x, y| x && y),
+                only_a_failed: only_a,
+                only_b_failed: only_b,
+                mcnemar_p: mcnemar_exact(only_a, only_b),
+                median_diff_delay_margin_ms: median("delay_margin_ms"),
+                median_diff_ise_theta: median("ise_theta"),
+            });
+        }
+    }
+    pairs
 }

@@ -9,7 +9,7 @@ use serde_json::{Value, json};
 use super::{EXIT_OK, json_number};
 use crate::campaign::file::GateSpec;
 use crate::cli::{GateArgs, PlanArgs};
-use crate::gate::{self, MissingBaseline, Rule, Verdict, junit_xml};
+use crate::gate::{self, MissingBaseline, Rule, Suite, Verdict, junit_xml};
 use crate::run::read_manifest;
 use crate::table::read::RunsTable;
 
@@ -65,9 +65,13 @@ pub fn run(args: &GateArgs) -> Result<u8> {
         None => None,
     };
     let verdicts = gate::evaluate(&rules, &current, baseline.as_ref(), MissingBaseline::Error)?;
-    let suite = format!("{} {}", manifest.campaign, manifest.run_id);
     if let Some(path) = &args.junit {
-        std::fs::write(path, junit_xml(&[(suite.clone(), verdicts.clone())]))
+        let suite = Suite {
+            campaign: manifest.campaign.clone(),
+            name: format!("{} {}", manifest.campaign, manifest.run_id),
+            verdicts: verdicts.clone(),
+        };
+        std::fs::write(path, junit_xml(&[suite]))
             .with_context(|| format!("writing {}", path.display()))?;
     }
     if args.json {
@@ -122,7 +126,11 @@ pub(super) fn print_verdicts(verdicts: &[Verdict]) {
 }
 
 pub fn plan(args: &PlanArgs) -> Result<u8> {
-    let runs = crate::stats::runs_needed(args.max_rate, args.confidence, args.allowed_failures)?;
+    let runs = crate::stats::runs_needed(args.max_rate, args.confidence, args.allowed_failures)
+        .map_err(|e| {
+            let text = e.to_string().replace("max_rate", "--max-rate");
+            anyhow::anyhow!(text.replacen("confidence", "--confidence", 1))
+        })?;
     if args.json {
         println!(
             "{}",

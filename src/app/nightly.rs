@@ -9,7 +9,7 @@ use super::gate::print_verdicts;
 use super::run::fresh_dir;
 use crate::campaign::Campaign;
 use crate::cli::NightlyArgs;
-use crate::gate::{self, Check, MissingBaseline, Rule, Status, Verdict, junit_xml};
+use crate::gate::{self, Check, MissingBaseline, Rule, Status, Suite, Verdict, junit_xml};
 use crate::run::manifest::STATUS_COMPLETE;
 use crate::run::{self, ProgressMode, RunOptions, read_manifest};
 use crate::table::read::RunsTable;
@@ -61,7 +61,11 @@ pub fn run(args: &NightlyArgs) -> Result<u8> {
             print_verdicts(&verdicts);
             println!();
         }
-        suites.push((format!("{} {date}", campaign.name), verdicts));
+        suites.push(Suite {
+            campaign: campaign.name.clone(),
+            name: format!("{} {date}", campaign.name),
+            verdicts,
+        });
     }
     let junit = args
         .junit
@@ -72,7 +76,7 @@ pub fn run(args: &NightlyArgs) -> Result<u8> {
     std::fs::write(&junit, junit_xml(&suites))
         .with_context(|| format!("writing {}", junit.display()))?;
     println!("junit: {}", junit.display());
-    let all: Vec<Verdict> = suites.into_iter().flat_map(|(_, v)| v).collect();
+    let all: Vec<Verdict> = suites.into_iter().flat_map(|s| s.verdicts).collect();
     Ok(gate::exit_code(&all))
 }
 

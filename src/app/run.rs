@@ -8,7 +8,7 @@ use super::EXIT_OK;
 use crate::campaign::{self, Campaign};
 use crate::cli::RunArgs;
 use crate::run::{self, ProgressMode, RunOptions};
-use crate::summary::ControllerSummary;
+use crate::summary::{ControllerSummary, PairComparison};
 
 /// Default root of run directories.
 const RESULTS: &str = "results";
@@ -61,13 +61,23 @@ pub fn run(args: &RunArgs) -> Result<u8> {
             report.manifest.runs as f64 / report.elapsed_s.max(1e-9)
         );
         print_summary(&report.summaries);
+        println!();
+        print_comparisons(&report.comparisons);
     }
     Ok(EXIT_OK)
 }
 
-/// Loads a campaign and prints its warnings.
+/// Loads a campaign, checks its gate rules, and prints its warnings.
 pub(super) fn load(path: &Path) -> Result<Campaign> {
     let campaign = campaign::load(path)?;
+    let rules = crate::gate::resolve(&campaign.gates, &campaign.source_name, &campaign.source)?;
+    let names: Vec<String> = campaign
+        .controllers
+        .iter()
+        .map(|c| c.name.clone())
+        .collect();
+    crate::gate::check_controllers(&rules, &names)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     for warning in &campaign.warnings {
         eprintln!("warning: {}: {warning}", path.display());
     }
@@ -106,12 +116,9 @@ pub(super) fn print_summary(summaries: &[ControllerSummary]) {
         "max|th err| p99"
     );
     for s in summaries {
-        let q = |metric: &str, i: usize| {
-            let m = crate::summary::METRICS
-                .iter()
-                .position(|n| *n == metric)
-                .expect("a summary metric");
-            s.quantiles[m][i].map_or("-".to_string(), |v| format!("{v:.4e}"))
+        let q = |metric: &str, suffix: &str| {
+            s.quantile(metric, suffix)
+                .map_or("-".to_string(), |v| format!("{v:.4e}"))
         };
         println!(
             "{:<18} {:>6} {:>8} {:>8.4} {:>19}  {:>7} {:>7} {:>8} {:>7}  {:>13} {:>13}",
@@ -124,8 +131,62 @@ pub(super) fn print_summary(summaries: &[ControllerSummary]) {
             s.outcomes[1],
             s.outcomes[2],
             s.outcomes[3],
-            q("ise_theta", 0),
-            q("max_abs_theta_error_rad", 2),
+            q("ise_theta", "p50"),
+            q("max_abs_theta_error_rad", "p99"),
+        );
+    }
+    if summaries
+        .iter()
+        .any(|s| s.quantile("delay_margin_ms", "p50").is_some())
+    {
+        println!(
+            "\ndelay margin (ms)  {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "min", "p05", "p10", "p50", "p90", "max"
+        );
+        for s in summaries {
+            let q = |suffix| {
+                s.quantile("delay_margin_ms", suffix)
+                    .map_or("-".to_string(), |v| format!("{v:.1}"))
+            };
+            println!(
+                "{:<18} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                s.controller,
+                q("min"),
+                q("p05"),
+                q("p10"),
+                q("p50"),
+                q("p90"),
+                q("max")
+            );
+        }
+    }
+}
+
+/// The paired comparisons as a table.
+fn print_comparisons(pairs: &[PairComparison]) {
+    if pairs.is_empty() {
+        return;
+    }
+    println!(
+        "  {:<61} {:>7} {:>7} {:>10} {:>16} {:>15}",
+        "paired on the same scenarios",
+        "only a",
+        "only b",
+        "McNemar p",
+        "median dmargin",
+        "median dise"
+    );
+    let show =
+        |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$e}"));
+    for p in pairs {
+        println!(
+            "  {:<61} {:>7} {:>7} {:>10.3e} {:>16} {:>15}",
+            format!("a = {}, b = {}", p.a, p.b),
+            p.only_a_failed,
+            p.only_b_failed,
+            p.mcnemar_p,
+            show(p.median_diff_delay_margin_ms, 2),
+            show(p.median_diff_ise_theta, 2)
         );
     }
 }
@@ -153,6 +214,23 @@ pub fn validate(file: &Path) -> Result<u8> {
     );
     for nc in &c.controllers {
         println!("  controller {}: {}", nc.name, nc.controller);
+    }
+    if let Some(search) = &c.delay_margin {
+        println!(
+            "  delay margin per run: search to {} ms, grid {} ms, resolution {} ms",
+            search.max_s * 1e3,
+            search.grid_s * 1e3,
+            search.resolution_s * 1e3
+        );
+    }
+    let rules = crate::gate::resolve(&c.gates, &c.source_name, &c.source)?;
+    for rule in &rules {
+        println!(
+            "  gate {}: {} {}",
+            rule.index,
+            rule.controller.as_deref().unwrap_or("*"),
+            rule.name.clone().unwrap_or_else(|| rule.describe())
+        );
     }
     Ok(EXIT_OK)
 }

@@ -5,6 +5,15 @@ use std::fmt::Write;
 
 use super::{Status, Verdict};
 
+/// The verdicts of one campaign run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Suite {
+    pub campaign: String,
+    /// The suite's name, like `smoke 2026-12-14`.
+    pub name: String,
+    pub verdicts: Vec<Verdict>,
+}
+
 /// Escapes text for XML attributes and content.
 fn escape(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
@@ -23,10 +32,10 @@ fn escape(s: &str) -> String {
     out
 }
 
-/// A JUnit document with one suite per `(suite name, verdicts)`.
-pub fn junit_xml(suites: &[(String, Vec<Verdict>)]) -> String {
+/// A JUnit document with one test suite per [`Suite`].
+pub fn junit_xml(suites: &[Suite]) -> String {
     let count = |vs: &[Verdict], s: &[Status]| vs.iter().filter(|v| s.contains(&v.status)).count();
-    let all: Vec<Verdict> = suites.iter().flat_map(|(_, v)| v.clone()).collect();
+    let all: Vec<Verdict> = suites.iter().flat_map(|s| s.verdicts.clone()).collect();
     let mut xml = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
         xml,
@@ -35,7 +44,12 @@ pub fn junit_xml(suites: &[(String, Vec<Verdict>)]) -> String {
         count(&all, &[Status::Fail, Status::Inconclusive]),
         count(&all, &[Status::Skip])
     );
-    for (name, verdicts) in suites {
+    for Suite {
+        campaign,
+        name,
+        verdicts,
+    } in suites
+    {
         let _ = writeln!(
             xml,
             "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{}\" errors=\"0\" skipped=\"{}\">",
@@ -49,7 +63,7 @@ pub fn junit_xml(suites: &[(String, Vec<Verdict>)]) -> String {
             let _ = write!(
                 xml,
                 "    <testcase classname=\"adaptmc.gate.{}\" name=\"{}\" time=\"0\"",
-                escape(name),
+                escape(campaign),
                 escape(&case)
             );
             let message = format!("{}: {}", v.status, v.detail);
@@ -102,7 +116,11 @@ mod tests {
             limit: Some(0.01),
             detail: "5 & 10".into(),
         };
-        let xml = junit_xml(&[("smoke".into(), vec![v])]);
+        let xml = junit_xml(&[Suite {
+            campaign: "smoke".into(),
+            name: "smoke 2026-12-14".into(),
+            verdicts: vec![v],
+        }]);
         assert!(xml.contains("ocm&lt;cov&gt;") && xml.contains("5 &amp; 10"));
         assert!(!xml.contains("<= 0.01"));
     }

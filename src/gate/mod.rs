@@ -10,7 +10,7 @@
 
 mod junit;
 
-pub use junit::junit_xml;
+pub use junit::{Suite, junit_xml};
 
 use std::fmt;
 
@@ -509,6 +509,22 @@ fn paired(current: &RunsTable, now: &[usize], base: &RunsTable, then: &[usize]) 
                 _ => false,
             }
         })
+}
+
+/// Checks that every controller a rule names is among `controllers`.
+pub fn check_controllers(rules: &[Rule], controllers: &[String]) -> Result<(), GateError> {
+    for rule in rules {
+        if let Some(name) = &rule.controller
+            && !controllers.contains(name)
+        {
+            return Err(GateError::Data(format!(
+                "gate rule {} names controller '{name}', which the campaign does not have; it has {}",
+                rule.index,
+                controllers.join(", ")
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// Exit code of a set of verdicts: 0 when every one passes (or is skipped), 1 otherwise.

@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use crate::campaign::{Campaign, Scenario};
 use crate::metrics::{RunMetrics, measure};
 use crate::sim::Observer;
-use crate::summary::{Accumulator, ControllerSummary};
+use crate::summary::{Accumulator, ControllerSummary, PairComparison, compare_pairs};
 use crate::table::TableError;
 use crate::table::runs::{Row, RunsWriter};
 use manifest::{STATUS_COMPLETE, STATUS_PARTIAL};
@@ -48,6 +48,7 @@ pub struct RunReport {
     pub out: PathBuf,
     pub manifest: Manifest,
     pub summaries: Vec<ControllerSummary>,
+    pub comparisons: Vec<PairComparison>,
     pub elapsed_s: f64,
 }
 
@@ -201,8 +202,17 @@ pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunEr
         .map(|(a, c)| a.finish(&c.name, campaign.confidence))
         .collect();
     let batch = crate::table::summary::batch(&campaign.name, &options.run_id, &summaries)?;
-    let bytes = crate::table::summary::to_parquet(&batch, metadata)?;
+    let bytes = crate::table::summary::to_parquet(&batch, metadata.clone())?;
     write_file(&out.join("summary.parquet"), &bytes)?;
+    let names: Vec<String> = campaign
+        .controllers
+        .iter()
+        .map(|c| c.name.clone())
+        .collect();
+    let comparisons = compare_pairs(&names, &accumulators);
+    let batch = crate::table::summary::comparisons_batch(&comparisons)?;
+    let bytes = crate::table::summary::to_parquet(&batch, metadata)?;
+    write_file(&out.join("comparisons.parquet"), &bytes)?;
     manifest.finished_utc = Some(utc_now());
     manifest.status = STATUS_COMPLETE.into();
     write_manifest(out, &manifest)?;
@@ -210,6 +220,7 @@ pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunEr
         out: out.clone(),
         manifest,
         summaries,
+        comparisons,
         elapsed_s: started.elapsed().as_secs_f64(),
     })
 }

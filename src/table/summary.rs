@@ -9,7 +9,7 @@ use parquet::file::metadata::KeyValue;
 
 use super::TableError;
 use super::runs::properties;
-use crate::summary::{ControllerSummary, METRICS, OUTCOMES, QUANTILES};
+use crate::summary::{ControllerSummary, METRICS, OUTCOMES, PairComparison, QUANTILES};
 
 /// The summaries as a record batch; `campaign` and `run_id` fill their columns.
 pub fn batch(
@@ -85,7 +85,48 @@ pub fn batch(
     Ok(RecordBatch::try_new(Arc::new(Schema::new(fields)), arrays)?)
 }
 
-/// Writes the summary table as Parquet bytes.
+/// The paired comparisons as a record batch, one row per pair of controllers.
+pub fn comparisons_batch(pairs: &[PairComparison]) -> Result<RecordBatch, TableError> {
+    let text = |f: fn(&PairComparison) -> String| {
+        Arc::new(StringArray::from(pairs.iter().map(f).collect::<Vec<_>>())) as ArrayRef
+    };
+    let int = |f: fn(&PairComparison) -> u64| {
+        Arc::new(Int64Array::from(
+            pairs.iter().map(|p| f(p) as i64).collect::<Vec<_>>(),
+        )) as ArrayRef
+    };
+    let float = |f: fn(&PairComparison) -> Option<f64>| {
+        Arc::new(Float64Array::from(pairs.iter().map(f).collect::<Vec<_>>())) as ArrayRef
+    };
+    // (name, column, nullable)
+    let columns: Vec<(&str, ArrayRef, bool)> = vec![
+        ("controller_a", text(|p| p.a.clone()), false),
+        ("controller_b", text(|p| p.b.clone()), false),
+        ("scenarios", int(|p| p.scenarios), false),
+        ("both_failed", int(|p| p.both_failed), false),
+        ("only_a_failed", int(|p| p.only_a_failed), false),
+        ("only_b_failed", int(|p| p.only_b_failed), false),
+        ("mcnemar_p", float(|p| Some(p.mcnemar_p)), false),
+        (
+            "median_diff_delay_margin_ms",
+            float(|p| p.median_diff_delay_margin_ms),
+            true,
+        ),
+        (
+            "median_diff_ise_theta",
+            float(|p| p.median_diff_ise_theta),
+            true,
+        ),
+    ];
+    let fields: Vec<Field> = columns
+        .iter()
+        .map(|(name, array, nullable)| Field::new(*name, array.data_type().clone(), *nullable))
+        .collect();
+    let arrays = columns.into_iter().map(|(_, a, _)| a).collect();
+    Ok(RecordBatch::try_new(Arc::new(Schema::new(fields)), arrays)?)
+}
+
+/// Writes a batch as Parquet bytes.
 pub fn to_parquet(batch: &RecordBatch, metadata: Vec<KeyValue>) -> Result<Vec<u8>, TableError> {
     let mut out = Vec::new();
     let mut writer = ArrowWriter::try_new(&mut out, batch.schema(), Some(properties(metadata)))?;

@@ -2,6 +2,7 @@
 
 mod campaign;
 mod cli;
+mod gate;
 mod laws;
 mod support;
 mod table1;

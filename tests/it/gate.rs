@@ -1,0 +1,334 @@
+//! Gates, plans and nightly runs as release managers use them: exit codes, verdicts, JUnit.
+
+use std::path::{Path, PathBuf};
+
+use crate::support::{adaptmc, adaptmc_json};
+
+const SMOKE: &str = "campaigns/smoke.toml";
+
+fn run_smoke(root: &Path, name: &str, extra: &[&str]) -> PathBuf {
+    let out = root.join(name);
+    let mut args = vec!["run", SMOKE, "--out", out.to_str().unwrap(), "--quiet"];
+    args.extend_from_slice(extra);
+    let o = adaptmc(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+fn rules(root: &Path, text: &str) -> PathBuf {
+    let path = root.join(format!("rules-{}.toml", text.len()));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn gate(dir: &Path, rules: &Path, extra: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let mut args = vec![
+        "gate",
+        dir.to_str().unwrap(),
+        "--rules",
+        rules.to_str().unwrap(),
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let o = adaptmc(&args);
+    let json = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::Value::Null);
+    (o.status.code(), json)
+}
+
+fn statuses(json: &serde_json::Value) -> Vec<String> {
+    json["verdicts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["status"].as_str().unwrap().to_string())
+        .collect()
+}
+
+const PASSING: &str = r#"
+[[gate]]
+controller = "ocm-cov"
+metric = "failure_rate"
+max = 0.1
+confidence = 0.9
+
+[[gate]]
+controller = "*"
+metric = "max_abs_theta_error_rad"
+quantile = 0.5
+max = 0.05
+
+[[gate]]
+controller = "none"
+metric = "max_abs_q"
+quantile = 0.9
+max = 1.0
+confidence = 0.9
+"#;
+
+#[test]
+fn a_campaign_built_to_pass_passes_and_one_built_to_fail_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = run_smoke(dir.path(), "run", &[]);
+    let (code, json) = gate(&run, &rules(dir.path(), PASSING), &[]);
+    assert_eq!(code, Some(0), "{json}");
+    assert!(statuses(&json).iter().all(|s| s == "PASS"));
+    assert_eq!(
+        statuses(&json).len(),
+        1 + 6 + 1,
+        "a '*' rule gives one verdict per controller"
+    );
+    // 0 failures in 50 runs: the one-sided 90 % upper bound is 1 - 0.1^(1/50).
+    let bound = json["verdicts"][0]["bound"].as_f64().unwrap();
+    assert!(
+        (bound - (1.0 - 0.1f64.powf(1.0 / 50.0))).abs() < 1e-12,
+        "{bound}"
+    );
+
+    let failing = "[[gate]]\ncontroller = \"mrac\"\nmetric = \"failure_rate\"\nmax = 0.01\nconfidence = 0.9\n";
+    let (code, json) = gate(&run, &rules(dir.path(), failing), &[]);
+    assert_eq!(code, Some(1));
+    assert_eq!(statuses(&json), vec!["FAIL"]);
+}
+
+#[test]
+fn too_few_runs_are_inconclusive() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = run_smoke(dir.path(), "run", &["--samples", "10"]);
+    let text = "[[gate]]\ncontroller = \"ocm-cov\"\nmetric = \"failure_rate\"\nmax = 0.05\nconfidence = 0.9\n";
+    let (code, json) = gate(&run, &rules(dir.path(), text), &[]);
+    assert_eq!(code, Some(1));
+    assert_eq!(statuses(&json), vec!["INCONCLUSIVE"]);
+    let detail = json["verdicts"][0]["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("45 runs with at most 0 failures would decide"),
+        "{detail}"
+    );
+    // Without a confidence the same data passes on the point estimate.
+    let point = "[[gate]]\ncontroller = \"ocm-cov\"\nmetric = \"failure_rate\"\nmax = 0.05\n";
+    assert_eq!(gate(&run, &rules(dir.path(), point), &[]).0, Some(0));
+}
+
+#[test]
+fn broken_rules_and_missing_files_exit_with_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = run_smoke(dir.path(), "run", &["--samples", "4"]);
+    let cases = [
+        (
+            "[[gate]]\nmetric = \"failure_rat\"\nmax = 0.1\n",
+            "unknown metric \"failure_rat\"",
+        ),
+        (
+            "[[gate]]\nmetric = \"failure_rate\"\nmax = 0.1\nmin = 0.0\n",
+            "not both",
+        ),
+        (
+            "[[gate]]\nmetric = \"failure_rate\"\nmax = 0.1\nconfidence = 1.5\n",
+            "confidence must be in (0, 1)",
+        ),
+        (
+            "[[gate]]\nmetric = \"max_abs_q\"\nmax = 0.1\n",
+            "needs the quantile",
+        ),
+        (
+            "[[gate]]\nmetric = \"failure_rate\"\nmaximum = 0.1\n",
+            "unknown field `maximum`",
+        ),
+        (
+            "[[gate]]\ncontroller = \"lqr\"\nmetric = \"failure_rate\"\nmax = 0.1\n",
+            "controller 'lqr'",
+        ),
+        (
+            "[[gate]]\nmetric = \"failure_rate\"\nno_regression_vs = \"baseline\"\n",
+            "needs a baseline",
+        ),
+        (
+            "[[gate]]\nmetric = \"delay_margin_ms\"\nquantile = 0.05\nmin = 100.0\n",
+            "[metrics] delay_margin",
+        ),
+        ("", "has no [[gate]] rules"),
+    ];
+    for (text, expected) in cases {
+        let o = adaptmc(&[
+            "gate",
+            run.to_str().unwrap(),
+            "--rules",
+            rules(dir.path(), text).to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{text}");
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(stderr.contains(expected), "{text}: {stderr}");
+    }
+    let o = adaptmc(&["gate", dir.path().join("nowhere").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn junit_output_is_xml_and_names_each_rule() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = run_smoke(dir.path(), "run", &[]);
+    let text = format!(
+        "{PASSING}\n[[gate]]\nname = \"mrac <= 1% & friends\"\ncontroller = \"mrac\"\nmetric = \"failure_rate\"\nmax = 0.01\n"
+    );
+    let junit = dir.path().join("gate.xml");
+    let (code, _) = gate(
+        &run,
+        &rules(dir.path(), &text),
+        &["--junit", junit.to_str().unwrap()],
+    );
+    assert_eq!(code, Some(1));
+    let xml = std::fs::read_to_string(&junit).unwrap();
+    let doc = roxmltree::Document::parse(&xml).expect("well-formed XML");
+    let root = doc.root_element();
+    assert_eq!(root.tag_name().name(), "testsuites");
+    let cases: Vec<_> = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("testcase"))
+        .collect();
+    assert_eq!(cases.len(), 1 + 6 + 1 + 1);
+    for (rule, case) in [1, 2, 2, 2, 2, 2, 2, 3, 4].iter().zip(&cases) {
+        assert!(
+            case.attribute("name")
+                .unwrap()
+                .starts_with(&format!("rule {rule} "))
+        );
+    }
+    let named = cases.last().unwrap();
+    assert!(
+        named
+            .attribute("name")
+            .unwrap()
+            .contains("mrac <= 1% & friends")
+    );
+    assert!(named.children().any(|c| c.has_tag_name("failure")));
+    assert_eq!(root.attribute("failures"), Some("1"));
+}
+
+#[test]
+fn regression_against_a_baseline_is_an_exact_test() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = run_smoke(dir.path(), "base", &[]);
+    let same = run_smoke(dir.path(), "same", &[]);
+    let text = "[[gate]]\nmetric = \"failure_rate\"\nno_regression_vs = \"baseline\"\n";
+    let r = rules(dir.path(), text);
+    let (code, json) = gate(&same, &r, &["--baseline", base.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{json}");
+    assert!(
+        json["verdicts"][0]["detail"]
+            .as_str()
+            .unwrap()
+            .contains("McNemar")
+    );
+    // A campaign where "ocm-cov" is really MRAC fails more often on the same scenarios.
+    let worse = dir.path().join("worse.toml");
+    let text_worse = std::fs::read_to_string(SMOKE).unwrap().replacen(
+        "name = \"ocm-cov\"\npreset = \"ocm-cov\"",
+        "name = \"ocm-cov\"\npreset = \"mrac\"",
+        1,
+    );
+    std::fs::write(&worse, text_worse).unwrap();
+    let out = dir.path().join("worse-run");
+    let o = adaptmc(&[
+        "run",
+        worse.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success());
+    let (code, json) = gate(&out, &r, &["--baseline", base.to_str().unwrap()]);
+    assert_eq!(code, Some(1), "{json}");
+    let cov = json["verdicts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|v| v["controller"] == "ocm-cov")
+        .unwrap();
+    assert_eq!(cov["status"], "FAIL");
+    assert!(cov["value"].as_f64().unwrap() < 0.05, "p-value {cov}");
+}
+
+#[test]
+fn plan_gives_the_exact_binomial_run_counts() {
+    for (failures, runs) in [("0", 230), ("1", 388), ("2", 531)] {
+        let out = adaptmc_json(&[
+            "plan",
+            "--max-rate",
+            "0.01",
+            "--confidence",
+            "0.9",
+            "--allowed-failures",
+            failures,
+            "--json",
+        ]);
+        assert_eq!(out["runs"], runs, "{failures} failures");
+    }
+    let o = adaptmc(&["plan", "--max-rate", "1.5", "--confidence", "0.9"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--max-rate"));
+}
+
+/// Runs `adaptmc nightly` in `root` (which holds campaigns/); returns (exit code, stdout).
+fn nightly(root: &Path, date: &str) -> (Option<i32>, String) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_adaptmc"))
+        .args(["nightly", "--quiet", "--date", date])
+        .current_dir(root)
+        .output()
+        .unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).to_string(),
+    )
+}
+
+#[test]
+fn nightly_finds_last_night_and_reports_regressions() {
+    let dir = tempfile::tempdir().unwrap();
+    let campaigns = dir.path().join("campaigns");
+    std::fs::create_dir(&campaigns).unwrap();
+    let smoke = std::fs::read_to_string(SMOKE).unwrap();
+    std::fs::write(campaigns.join("smoke.toml"), &smoke).unwrap();
+    // A campaign that is not nightly is left alone.
+    std::fs::write(
+        campaigns.join("other.toml"),
+        smoke
+            .replace("nightly = true", "nightly = false")
+            .replace("name = \"smoke\"", "name = \"other\""),
+    )
+    .unwrap();
+
+    let (code, out) = nightly(dir.path(), "2026-12-13");
+    assert_eq!(code, Some(0), "{out}");
+    assert!(
+        out.contains("nightly smoke: PASS") && out.contains("baseline none (first night)"),
+        "{out}"
+    );
+    assert!(!out.contains("nightly other"));
+
+    let (code, out) = nightly(dir.path(), "2026-12-14");
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("baseline results/smoke/2026-12-13"), "{out}");
+    assert!(out.contains("0 fail, 0 inconclusive, 0 skipped"), "{out}");
+    let junit = std::fs::read_to_string(dir.path().join("results/nightly-2026-12-14.xml")).unwrap();
+    roxmltree::Document::parse(&junit).unwrap();
+    assert!(junit.contains("no controller fails more often than in the baseline run"));
+
+    // Night three: "ocm-cov" is now a worse law.
+    let worse = smoke.replacen(
+        "name = \"ocm-cov\"\npreset = \"ocm-cov\"",
+        "name = \"ocm-cov\"\npreset = \"mrac\"",
+        1,
+    );
+    assert_ne!(worse, smoke);
+    std::fs::write(campaigns.join("smoke.toml"), worse).unwrap();
+    let (code, out) = nightly(dir.path(), "2026-12-15");
+    assert_eq!(code, Some(1), "{out}");
+    assert!(
+        out.contains("nightly smoke: FAIL") && out.contains("baseline results/smoke/2026-12-14"),
+        "{out}"
+    );
+    assert!(
+        dir.path()
+            .join("results/smoke/2026-12-15/manifest.json")
+            .exists()
+    );
+}
