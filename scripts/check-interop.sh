@@ -6,7 +6,9 @@ cd "$(dirname "$0")/.."
 venv=${ADAPTMC_VENV:-target/interop-venv}
 [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
 "$venv/bin/pip" install --quiet --disable-pip-version-check -r scripts/interop-requirements.txt
-cargo build --release --quiet
+# The binary `cargo test --release` builds (dev-dependencies unify some features, so a plain
+# `cargo build --release` after the tests would compile arrow and parquet a second time).
+cargo test --release --no-run --quiet
 root=$(mktemp -d)
 trap 'rm -rf "$root"' EXIT
 target/release/adaptmc run campaigns/smoke.toml --samples 40 --out "$root/smoke/a" --quiet
