@@ -52,6 +52,9 @@ pub struct ControllerSummary {
     pub confidence: f64,
     /// Runs of each outcome, in the order of [`OUTCOMES`].
     pub outcomes: [u64; 4],
+    /// Runs whose delay-margin search found no instability up to its maximum (their margin is
+    /// a lower bound, so the margin quantiles are too).
+    pub delay_margin_censored: u64,
     /// For each of [`METRICS`], its quantiles in the order of [`QUANTILES`].
     pub quantiles: Vec<Vec<Option<f64>>>,
 }
@@ -62,6 +65,7 @@ pub struct Accumulator {
     runs: u64,
     failures: u64,
     outcomes: [u64; 4],
+    delay_margin_censored: u64,
     /// Per metric of [`METRICS`], the values in scenario order (NaN where it does not apply).
     values: Vec<Vec<f64>>,
     /// Whether each run failed, in scenario order.
@@ -76,6 +80,7 @@ impl Accumulator {
         self.runs += 1;
         self.failures += u64::from(run.failure.is_some());
         self.failed.push(run.failure.is_some());
+        self.delay_margin_censored += u64::from(run.delay_margin.is_some_and(|(_, c)| c));
         let i = OUTCOMES
             .iter()
             .position(|o| *o == run.metrics.outcome)
@@ -111,6 +116,7 @@ impl Accumulator {
             failure_rate_upper: upper,
             confidence,
             outcomes: self.outcomes,
+            delay_margin_censored: self.delay_margin_censored,
             quantiles,
         }
     }

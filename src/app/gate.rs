@@ -105,14 +105,20 @@ pub(super) fn verdict_json(v: &Verdict) -> Value {
 }
 
 pub(super) fn print_verdicts(verdicts: &[Verdict]) {
+    let width = verdicts
+        .iter()
+        .map(|v| v.label.len())
+        .max()
+        .unwrap_or(5)
+        .max(5);
     println!(
-        "  {:<4} {:<18} {:<52} {:>10} {:>10} {:>10}  {:<12}",
+        "  {:<4} {:<18} {:<width$} {:>10} {:>10} {:>10}  {:<12}",
         "rule", "controller", "check", "value", "bound", "limit", "status"
     );
     let show = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
     for v in verdicts {
         println!(
-            "  {:<4} {:<18} {:<52} {:>10} {:>10} {:>10}  {:<12}\n       {}",
+            "  {:<4} {:<18} {:<width$} {:>10} {:>10} {:>10}  {:<12}\n       {}",
             v.rule,
             v.controller,
             v.label,

@@ -137,3 +137,25 @@ fn flight(
 fn json_number(v: f64) -> serde_json::Value {
     serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number)
 }
+
+/// Every metric of a run as JSON fields: the scalar metrics by name (NaN as null), the outcome,
+/// and Θ and the gain at the end (Γ as rows).
+fn metrics_json(m: &crate::metrics::RunMetrics) -> serde_json::Map<String, serde_json::Value> {
+    let mut out = serde_json::Map::new();
+    out.insert("outcome".into(), m.outcome.as_str().into());
+    for name in crate::metrics::RunMetrics::NAMES {
+        out.insert(
+            name.into(),
+            json_number(m.get(name).expect("a listed metric")),
+        );
+    }
+    out.insert("theta_final".into(), m.theta_final.clone().into());
+    let side = (m.gamma_final.len() as f64).sqrt().round() as usize;
+    let rows: Vec<Vec<f64>> = m
+        .gamma_final
+        .chunks(side.max(1))
+        .map(<[f64]>::to_vec)
+        .collect();
+    out.insert("gamma_final".into(), serde_json::json!(rows));
+    out
+}

@@ -4,7 +4,7 @@
 use anyhow::{Context, Result, bail};
 use serde_json::json;
 
-use super::{EXIT_OK, json_number};
+use super::{EXIT_OK, metrics_json};
 use crate::campaign::Campaign;
 use crate::cli::ReplayArgs;
 use crate::run::{RUNS_FILE, fly_one, read_manifest};
@@ -92,24 +92,20 @@ pub fn run(args: &ReplayArgs) -> Result<u8> {
         .map(|(_, c)| c.name)
         .collect();
     if args.json {
-        let out = json!({
-            "scenario": index,
-            "controller": args.controller,
-            "outcome": metrics.outcome.as_str(),
-            "failed": result.failure.is_some(),
-            "delay_margin_ms": result.delay_margin.map(|(m, _)| m),
-            "t_end_s": metrics.t_end_s,
-            "ise_theta": metrics.ise_theta,
-            "l2_e": metrics.l2_e,
-            "max_abs_e": metrics.max_abs_e,
-            "max_abs_theta_error_rad": metrics.max_abs_theta_error_rad,
-            "max_abs_q": metrics.max_abs_q,
-            "max_abs_u": metrics.max_abs_u,
-            "gamma_norm_final": metrics.gamma_norm_final,
-            "oscillation_growth": json_number(metrics.oscillation_growth),
-            "matches_stored_row": differences.is_empty(),
-            "differences": differences,
-        });
+        let mut out = metrics_json(metrics);
+        for (key, value) in [
+            ("scenario", json!(index)),
+            ("controller", json!(args.controller)),
+            ("failed", json!(result.failure.is_some())),
+            (
+                "delay_margin_ms",
+                json!(result.delay_margin.map(|(m, _)| m)),
+            ),
+            ("matches_stored_row", json!(differences.is_empty())),
+            ("differences", json!(differences)),
+        ] {
+            out.insert(key.into(), value);
+        }
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!(

@@ -140,7 +140,7 @@ pub(super) fn print_summary(summaries: &[ControllerSummary]) {
         .any(|s| s.quantile("delay_margin_ms", "p50").is_some())
     {
         println!(
-            "\ndelay margin (ms)  {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "\ndelay margin (ms)  {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}  censored",
             "min", "p05", "p10", "p50", "p90", "max"
         );
         for s in summaries {
@@ -149,14 +149,15 @@ pub(super) fn print_summary(summaries: &[ControllerSummary]) {
                     .map_or("-".to_string(), |v| format!("{v:.1}"))
             };
             println!(
-                "{:<18} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                "{:<18} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}  {:>8}",
                 s.controller,
                 q("min"),
                 q("p05"),
                 q("p10"),
                 q("p50"),
                 q("p90"),
-                q("max")
+                q("max"),
+                s.delay_margin_censored
             );
         }
     }

@@ -3,7 +3,7 @@
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use super::{EXIT_OK, flight, json_number};
+use super::{EXIT_OK, flight, metrics_json};
 use crate::cli::SimulateArgs;
 use crate::metrics::{RunMetrics, measure};
 use crate::table::Trace;
@@ -25,32 +25,21 @@ pub fn run(args: &SimulateArgs) -> Result<u8> {
             .write(path)
             .with_context(|| format!("writing the trace to {}", path.display()))?;
     }
-    let m = plant.m();
     if args.json {
-        let gamma: Vec<Vec<f64>> = metrics.gamma_final.chunks(m).map(<[f64]>::to_vec).collect();
-        let out = json!({
-            "controller": args.controller.controller,
-            "law": controller.to_string(),
-            "delay_ms": args.delay_ms,
-            "step_rad": args.plant.step_rad,
-            "theta_star_scale": args.plant.theta_star_scale,
-            "duration_s": config.duration_s,
-            "dt_s": config.dt_s,
-            "integrator": config.integrator.to_string(),
-            "outcome": metrics.outcome.as_str(),
-            "t_end_s": metrics.t_end_s,
-            "ise_theta": metrics.ise_theta,
-            "l2_e": metrics.l2_e,
-            "max_abs_e": metrics.max_abs_e,
-            "max_abs_theta_error_rad": metrics.max_abs_theta_error_rad,
-            "max_abs_q": metrics.max_abs_q,
-            "max_abs_u": metrics.max_abs_u,
-            "theta_final": metrics.theta_final,
-            "gamma_final": gamma,
-            "gamma_norm_final": metrics.gamma_norm_final,
-            "oscillation_growth": json_number(metrics.oscillation_growth),
-            "resets": metrics.resets,
-        });
+        let mut out = serde_json::Map::new();
+        for (key, value) in [
+            ("controller", json!(args.controller.controller)),
+            ("law", json!(controller.to_string())),
+            ("delay_ms", json!(args.delay_ms)),
+            ("step_rad", json!(args.plant.step_rad)),
+            ("theta_star_scale", json!(args.plant.theta_star_scale)),
+            ("duration_s", json!(config.duration_s)),
+            ("dt_s", json!(config.dt_s)),
+            ("integrator", json!(config.integrator.to_string())),
+        ] {
+            out.insert(key.into(), value);
+        }
+        out.extend(metrics_json(&metrics));
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         print_table(args, &controller.to_string(), &config, &metrics);

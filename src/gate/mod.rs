@@ -488,7 +488,7 @@ fn regression(current: &RunsTable, base: &RunsTable, controller: &str, confidenc
         Status::Pass
     };
     let detail = format!(
-        "now {k_now}/{n_now}, baseline {k_then}/{n_then}; {test}; one-sided p = {p:.3e} (fails below {alpha})"
+        "now {k_now}/{n_now}, baseline {k_then}/{n_then}; {test}; one-sided p = {p:.3e} (fails below {alpha:.3})"
     );
     (status, Some(p), None, Some(alpha), detail)
 }

@@ -141,7 +141,7 @@ pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunEr
     let partial = out.join(format!("{RUNS_FILE}.partial"));
     let mut writer = RunsWriter::create(&partial, metadata.clone())?;
     let mut accumulators = vec![Accumulator::default(); campaign.controllers.len()];
-    let mut progress = progress::Progress::new(options.progress, campaign.runs() as u64);
+    let progress = progress::Progress::new(options.progress, campaign.runs() as u64);
     let chunk = SCENARIOS_PER_THREAD * threads;
     let controllers = campaign.controllers.len();
     for first in (0..campaign.samples).step_by(chunk) {
@@ -154,12 +154,10 @@ pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunEr
             let runs: Vec<RunResult> = (0..scenarios.len() * controllers)
                 .into_par_iter()
                 .map(|k| {
-                    fly_one(
-                        campaign,
-                        &scenarios[k / controllers],
-                        k % controllers,
-                        &mut (),
-                    )
+                    let scenario = &scenarios[k / controllers];
+                    let result = fly_one(campaign, scenario, k % controllers, &mut ());
+                    progress.advance(1);
+                    result
                 })
                 .collect();
             let mut runs = runs.into_iter();
@@ -187,7 +185,6 @@ pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunEr
             }
         }
         writer.write(&rows)?;
-        progress.advance(rows.len() as u64);
     }
     writer.close()?;
     progress.finish();
@@ -277,16 +274,17 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, RunError> {
     })
 }
 
-/// Current UTC time, RFC 3339 to the second.
+/// Current UTC time, RFC 3339 to the millisecond.
 pub fn utc_now() -> String {
     jiff::Timestamp::now()
-        .strftime("%Y-%m-%dT%H:%M:%SZ")
+        .strftime("%Y-%m-%dT%H:%M:%S%.3fZ")
         .to_string()
 }
 
-/// A run id from the current UTC time: `20261214T031500Z`.
+/// A run id from the current UTC time with milliseconds, `20261214T031500.250Z`, so that two
+/// runs in one second differ.
 pub fn new_run_id() -> String {
     jiff::Timestamp::now()
-        .strftime("%Y%m%dT%H%M%SZ")
+        .strftime("%Y%m%dT%H%M%S%.3fZ")
         .to_string()
 }

@@ -47,6 +47,13 @@ pub fn batch(
             summaries.iter().map(|s| s.outcomes[i] as i64).collect(),
         );
     }
+    int(
+        "delay_margin_censored".into(),
+        summaries
+            .iter()
+            .map(|s| s.delay_margin_censored as i64)
+            .collect(),
+    );
     let mut float = |name: String, values: Vec<Option<f64>>| {
         fields.push(Field::new(name, DataType::Float64, true));
         arrays.push(Arc::new(Float64Array::from(values)));

@@ -179,3 +179,51 @@ fn a_broken_theorem_condition_is_warned_about() {
         "{stderr}"
     );
 }
+
+#[test]
+fn outcomes_tell_bounded_growing_and_diverged_apart() {
+    // The nominal loop's margin is 563.8 ms: just past it the oscillation grows slowly.
+    let outcome = |controller: &str, delay: &str| {
+        let out = adaptmc_json(&[
+            "simulate",
+            "--controller",
+            controller,
+            "--delay-ms",
+            delay,
+            "--duration-s",
+            "60",
+            "--json",
+        ]);
+        out["outcome"].as_str().unwrap().to_string()
+    };
+    assert_eq!(outcome("none", "540"), "bounded");
+    assert_eq!(outcome("none", "580"), "growing_oscillation");
+    assert_eq!(outcome("mrac", "80"), "diverged");
+}
+
+#[test]
+fn theorem_bound_is_reported_where_the_theorem_applies() {
+    let run = |controller: &str, extra: &[&str]| {
+        let mut args = vec![
+            "simulate",
+            "--controller",
+            controller,
+            "--delay-ms",
+            "20",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        adaptmc_json(&args)
+    };
+    let cov = run("ocm-cov", &[]);
+    let rho = cov["rho_bound"].as_f64().unwrap();
+    let observed = cov["ultimate_bound_e"].as_f64().unwrap();
+    assert!(
+        rho.is_finite() && observed < rho,
+        "observed {observed}, rho {rho}"
+    );
+    // No bound for laws outside the theorem, or when η breaks its condition.
+    assert!(run("ocm", &[])["rho_bound"].is_null());
+    assert!(run("mrac", &[])["rho_bound"].is_null());
+    assert!(run("ocm-cov", &["--eta", "0.6"])["rho_bound"].is_null());
+}
