@@ -91,12 +91,10 @@ fn nightly_campaigns(dir: &Path) -> Result<Vec<(Campaign, Vec<Rule>)>> {
     files.sort();
     let mut nightly = Vec::new();
     for file in files {
-        let campaign = super::run::load(&file)?;
-        if !campaign.nightly {
-            continue;
+        let (campaign, rules) = super::run::load(&file)?;
+        if campaign.nightly {
+            nightly.push((campaign, rules));
         }
-        let rules = gate::resolve(&campaign.gates, &campaign.source_name, &campaign.source)?;
-        nightly.push((campaign, rules));
     }
     if nightly.is_empty() {
         bail!(

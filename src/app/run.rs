@@ -7,6 +7,7 @@ use anyhow::Result;
 use super::EXIT_OK;
 use crate::campaign::{self, Campaign};
 use crate::cli::RunArgs;
+use crate::gate::Rule;
 use crate::run::{self, ProgressMode, RunOptions};
 use crate::summary::{ControllerSummary, PairComparison};
 
@@ -14,7 +15,7 @@ use crate::summary::{ControllerSummary, PairComparison};
 const RESULTS: &str = "results";
 
 pub fn run(args: &RunArgs) -> Result<u8> {
-    let mut campaign = load(&args.file)?;
+    let (mut campaign, _) = load(&args.file)?;
     if let Some(samples) = args.samples {
         campaign.samples = samples as usize;
     }
@@ -67,8 +68,9 @@ pub fn run(args: &RunArgs) -> Result<u8> {
     Ok(EXIT_OK)
 }
 
-/// Loads a campaign, checks its gate rules, and prints its warnings.
-pub(super) fn load(path: &Path) -> Result<Campaign> {
+/// Loads a campaign with its gate rules (checked against its controllers), and prints its
+/// warnings.
+pub(super) fn load(path: &Path) -> Result<(Campaign, Vec<Rule>)> {
     let campaign = campaign::load(path)?;
     let rules = crate::gate::resolve(&campaign.gates, &campaign.source_name, &campaign.source)?;
     let names: Vec<String> = campaign
@@ -81,7 +83,7 @@ pub(super) fn load(path: &Path) -> Result<Campaign> {
     for warning in &campaign.warnings {
         eprintln!("warning: {}: {warning}", path.display());
     }
-    Ok(campaign)
+    Ok((campaign, rules))
 }
 
 /// `dir`, or `dir-2`, `dir-3`, ... when it exists (two runs in one second).
@@ -193,7 +195,7 @@ fn print_comparisons(pairs: &[PairComparison]) {
 }
 
 pub fn validate(file: &Path) -> Result<u8> {
-    let c = load(file)?;
+    let (c, rules) = load(file)?;
     c.sampler()
         .map_err(|e| anyhow::anyhow!("{}: campaign.sampler: {e}", file.display()))?;
     println!(
@@ -224,7 +226,6 @@ pub fn validate(file: &Path) -> Result<u8> {
             search.resolution_s * 1e3
         );
     }
-    let rules = crate::gate::resolve(&c.gates, &c.source_name, &c.source)?;
     for rule in &rules {
         println!(
             "  gate {}: {} {}",
