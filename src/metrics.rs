@@ -152,10 +152,12 @@ struct HighPass {
     y: [f64; 2],
     energy_in: f64,
     energy_out: f64,
+    valid: bool,
 }
 
 impl HighPass {
     fn new(cutoff_rad_s: f64, dt: f64) -> Self {
+        let valid = cutoff_rad_s * dt < std::f64::consts::PI;
         let k = (0.5 * cutoff_rad_s * dt).tan();
         let sqrt2 = std::f64::consts::SQRT_2;
         let norm = 1.0 / (1.0 + sqrt2 * k + k * k);
@@ -166,6 +168,7 @@ impl HighPass {
             y: [0.0; 2],
             energy_in: 0.0,
             energy_out: 0.0,
+            valid,
         }
     }
 
@@ -179,9 +182,10 @@ impl HighPass {
         self.energy_out += y * y;
     }
 
-    /// Output energy over input energy; NaN for a signal that is zero throughout.
+    /// Output energy over input energy; NaN for a signal that is zero throughout, or when the
+    /// cutoff is past the Nyquist frequency of the step (nothing to measure above it).
     fn index(&self) -> f64 {
-        if self.energy_in > 0.0 {
+        if self.energy_in > 0.0 && self.valid {
             self.energy_out / self.energy_in
         } else {
             f64::NAN

@@ -37,7 +37,9 @@ impl DelayLine {
             width,
             whole,
             frac: samples - whole as f64,
-            history: VecDeque::with_capacity(whole + 2),
+            // Grows one sample a step up to `whole + 2`: a delay longer than the run never
+            // allocates more than the run has steps.
+            history: VecDeque::new(),
         }
     }
 

@@ -54,6 +54,9 @@ impl SimConfig {
     /// works reaches, near enough that a blow-up is caught quickly.
     pub const DIVERGENCE_NORM: f64 = 100.0;
 
+    /// Most steps a run may take: beyond it a typo in dt_s, not a plan, is the likely cause.
+    pub const MAX_STEPS: f64 = 1e9;
+
     /// Checks the settings: dt > 0, dt ≤ duration, all finite.
     pub fn new(duration_s: f64, dt_s: f64, integrator: Integrator) -> Result<Self, SimError> {
         let cfg = SimConfig {
@@ -74,6 +77,13 @@ impl SimConfig {
             return Err(SimError::Invalid(format!(
                 "dt_s = {} is longer than duration_s = {}; the step must fit in the run",
                 self.dt_s, self.duration_s
+            )));
+        }
+        if self.duration_s / self.dt_s > Self::MAX_STEPS {
+            return Err(SimError::Invalid(format!(
+                "duration_s / dt_s = {:.3e} steps is more than {:.0e}; raise dt_s or shorten the run",
+                self.duration_s / self.dt_s,
+                Self::MAX_STEPS
             )));
         }
         Ok(())
