@@ -6,12 +6,10 @@ use std::path::{Path, PathBuf};
 
 use adaptmc::stats::clopper_pearson;
 use arrow::array::{Array, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray};
-use arrow::compute::concat_batches;
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::basic::Encoding;
 use parquet::file::reader::{FileReader, SerializedFileReader};
 
-use crate::support::{adaptmc, adaptmc_json};
+use crate::support::{adaptmc, adaptmc_json, column, read};
 
 const SMOKE: &str = "campaigns/smoke.toml";
 
@@ -23,24 +21,6 @@ fn run(root: &Path, name: &str, campaign: &str, extra: &[&str]) -> PathBuf {
     let o = adaptmc(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     out
-}
-
-fn read(path: &Path) -> RecordBatch {
-    let reader = ParquetRecordBatchReaderBuilder::try_new(File::open(path).unwrap())
-        .unwrap()
-        .build()
-        .unwrap();
-    let batches: Vec<RecordBatch> = reader.map(Result::unwrap).collect();
-    concat_batches(&batches[0].schema(), &batches).unwrap()
-}
-
-fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> &'a T {
-    batch
-        .column_by_name(name)
-        .unwrap_or_else(|| panic!("no column {name}"))
-        .as_any()
-        .downcast_ref::<T>()
-        .unwrap_or_else(|| panic!("column {name} has another type"))
 }
 
 #[test]

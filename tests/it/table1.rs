@@ -1,6 +1,8 @@
 //! The paper's Table 1 as `adaptmc reproduce table1` computes it.
 
-use crate::support::adaptmc_json;
+use arrow::array::{Array, Float64Array, StringArray};
+
+use crate::support::{adaptmc_json, column, read};
 
 #[test]
 fn table1_matches_the_paper_where_it_should() {
@@ -64,27 +66,9 @@ fn a_campaign_fixed_at_the_paper_point_gives_the_table1_margins() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = adaptmc_json(&["reproduce", "table1", "--json"]);
-    let file = std::fs::File::open(out.join("runs/part-00000.parquet")).unwrap();
-    let batch = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-        .unwrap()
-        .build()
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap();
-    use arrow::array::{Array, Float64Array, StringArray};
-    let names = batch
-        .column_by_name("controller")
-        .unwrap()
-        .as_any()
-        .downcast_ref::<StringArray>()
-        .unwrap();
-    let margins = batch
-        .column_by_name("delay_margin_ms")
-        .unwrap()
-        .as_any()
-        .downcast_ref::<Float64Array>()
-        .unwrap();
+    let batch = read(&out.join("runs/part-00000.parquet"));
+    let names = column::<StringArray>(&batch, "controller");
+    let margins = column::<Float64Array>(&batch, "delay_margin_ms");
     assert_eq!(batch.num_rows(), 6);
     for row in table["rows"].as_array().unwrap() {
         let name = row["controller"].as_str().unwrap();
