@@ -36,17 +36,10 @@ fn table1_matches_the_paper_where_it_should() {
 #[test]
 fn a_campaign_fixed_at_the_paper_point_gives_the_table1_margins() {
     let dir = tempfile::tempdir().unwrap();
-    let controllers: String = [
-        "none",
-        "mrac",
-        "ocm",
-        "ocm-cov",
-        "ocm-cov-beta0.5",
-        "ocm-norm",
-    ]
-    .iter()
-    .map(|c| format!("[[controller]]\npreset = \"{c}\"\n\n"))
-    .collect();
+    let controllers: String = adaptmc::law::PRESETS
+        .iter()
+        .map(|(c, _)| format!("[[controller]]\npreset = \"{c}\"\n\n"))
+        .collect();
     // The reproduction's settings: 0.1 rad step, 60 s at 1 ms, RK4, 10 ms grid to 700 ms,
     // 1 ms resolution; dispersions all fixed at the paper's point.
     let campaign = format!(
