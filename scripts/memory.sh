@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Peak memory of `adaptmc run` as the number of scenarios grows tenfold, twice. Rows stream to
 # Parquet a row group at a time, so the peak grows only by what the summary keeps for exact
-# quantiles (about 20 numbers a run). Prints one line per size; the README quotes them.
+# quantiles (about 30 numbers a run). Prints one line per size; the README quotes them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet

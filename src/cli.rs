@@ -176,7 +176,9 @@ pub struct ControllerArgs {
     /// Normalization weight R = NORM_R·I (eqs. 41-42; with the covariance gain, eq. 39).
     #[arg(long, value_parser = finite, allow_negative_numbers = true)]
     pub norm_r: Option<f64>,
-    /// Projection bound R0 on the Frobenius norm of Γ (eq. 38, covariance gain).
+    /// Projection bound R0 on the Frobenius norm of Γ (eq. 38, covariance gain): Γ holds while
+    /// ‖Γ‖_F ≥ R0 and the update would raise it. Γ(0) = γ I has ‖Γ‖_F = γ √3 on the paper's
+    /// aircraft (3000 I: 5196.2), and must be inside the bound, as must Γc.
     #[arg(long, value_parser = finite, allow_negative_numbers = true)]
     pub projection_r0: Option<f64>,
     /// Reset Γ to Γc when ‖e‖ rises above this (eq. 40, covariance gain).
@@ -196,6 +198,13 @@ pub struct PlantArgs {
     /// Pitch-attitude step command amplitude (rad), applied at t = 0.
     #[arg(long, default_value_t = 0.1, value_parser = finite, allow_negative_numbers = true)]
     pub step_rad: f64,
+    /// Sensor noise on the state the controller sees: one standard deviation a state
+    /// (alpha, theta, q), like 0.0005,0.0005,0.001 (the nightly campaign's).
+    #[arg(long, value_delimiter = ',', value_parser = finite, allow_negative_numbers = true, value_name = "STD,STD,STD")]
+    pub noise_std: Option<Vec<f64>>,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 1, requires = "noise_std")]
+    pub noise_seed: u64,
 }
 
 /// How runs are integrated.
@@ -210,6 +219,10 @@ pub struct SimArgs {
     /// Fixed-step integrator.
     #[arg(long, default_value = "rk4", value_parser = clap::builder::PossibleValuesParser::new(Integrator::NAMES).map(|s| s.parse::<Integrator>().expect("listed")))]
     pub integrator: Integrator,
+    /// Most sub-steps a step may be split into when the adaptive law is too stiff for dt (1:
+    /// never split); beyond it the run stops as integrator_limit, with the dt it needs.
+    #[arg(long, default_value_t = crate::sim::SimConfig::MAX_SUBSTEPS, value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_substeps: u32,
 }
 
 #[derive(Debug, Args)]

@@ -195,14 +195,14 @@ pub fn fly_at(flight: &Flight, config: &SimConfig, delay_s: f64) -> RunMetrics {
 }
 
 /// Searches the delay margin of `flight` by simulation: delays 0, grid, 2 grid, ... up to the
-/// first whose run is not bounded (diverged, non-finite or with a growing oscillation), then
+/// first whose run is not stable (bounded or a limit cycle; see [`crate::metrics::verdict`]), then
 /// bisection between it and the last bounded one down to the resolution. Assumes stability
 /// is lost once in the bracket; an unstable band narrower than the grid can be missed.
 pub fn search(flight: &Flight, config: &SimConfig, search: &Search) -> SearchResult {
     let mut trials = Vec::new();
     let stable = |d: f64, trials: &mut Vec<(f64, RunMetrics)>| {
         let m = fly_at(flight, config, d);
-        let ok = m.outcome.is_bounded();
+        let ok = m.outcome.is_stable();
         trials.push((d, m));
         ok
     };

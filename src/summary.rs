@@ -33,12 +33,7 @@ pub const QUANTILES: [(&str, f64); 8] = [
 ];
 
 /// Outcomes counted, in column order.
-pub const OUTCOMES: [Outcome; 4] = [
-    Outcome::Bounded,
-    Outcome::GrowingOscillation,
-    Outcome::Diverged,
-    Outcome::NonFinite,
-];
+pub const OUTCOMES: [Outcome; Outcome::ALL.len()] = Outcome::ALL;
 
 /// One controller's summary.
 #[derive(Clone, Debug, PartialEq)]
@@ -51,7 +46,7 @@ pub struct ControllerSummary {
     pub failure_rate_upper: f64,
     pub confidence: f64,
     /// Runs of each outcome, in the order of [`OUTCOMES`].
-    pub outcomes: [u64; 4],
+    pub outcomes: [u64; OUTCOMES.len()],
     /// Runs whose delay-margin search found no instability up to its maximum (their margin is
     /// a lower bound, so the margin quantiles are too).
     pub delay_margin_censored: u64,
@@ -64,7 +59,7 @@ pub struct ControllerSummary {
 pub struct Accumulator {
     runs: u64,
     failures: u64,
-    outcomes: [u64; 4],
+    outcomes: [u64; OUTCOMES.len()],
     delay_margin_censored: u64,
     /// Per metric of [`METRICS`], the values in scenario order (NaN where it does not apply).
     values: Vec<Vec<f64>>,

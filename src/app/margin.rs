@@ -45,8 +45,10 @@ pub fn run(args: &MarginArgs) -> Result<u8> {
         return Ok(EXIT_OK);
     }
     println!(
-        "Time-delay margins of {} = {controller}\non gtm-pitch, theta* x {}\n",
-        args.controller.controller, args.plant.theta_star_scale
+        "Time-delay margins of {} = {controller}\non gtm-pitch, theta* x {}{}\n",
+        args.controller.controller,
+        args.plant.theta_star_scale,
+        args.plant.noise_text()
     );
     if let Some(m) = &analytic {
         println!("  analytic (frequency response)  {}", linear_text(m));
@@ -124,7 +126,7 @@ pub(super) fn search_json(
         "trials": s.trials.iter().map(|(d, m)| json!({
             "delay_ms": d * 1e3,
             "outcome": m.outcome.as_str(),
-            "oscillation_growth": json_number(m.oscillation_growth),
+            "growth_rate_per_s": json_number(m.growth_rate_per_s),
         })).collect::<Vec<_>>(),
     })
 }

@@ -10,12 +10,12 @@ mod reproduce;
 mod run;
 mod simulate;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use crate::cli::{Cli, Command, ControllerArgs, PlantArgs, SimArgs};
 use crate::law::{Controller, ControllerSpec, GainSpec};
 use crate::model::Model;
-use crate::sim::{Command as Signal, Flight, SimConfig};
+use crate::sim::{Command as Signal, Flight, SensorNoise, SimConfig};
 
 /// Exit codes: 0 success; 1 a verdict that failed (gates); 2 bad input or an error.
 pub const EXIT_OK: u8 = 0;
@@ -69,7 +69,7 @@ impl ControllerArgs {
             gain,
         };
         let controller = spec.resolve().map_err(flag_names)?;
-        for warning in controller.validate(&model.design).map_err(flag_names)? {
+        for warning in controller.validate(model).map_err(flag_names)? {
             eprintln!("warning: {warning}");
         }
         Ok(controller)
@@ -101,6 +101,13 @@ fn flag_names(e: impl std::fmt::Display) -> anyhow::Error {
 }
 
 impl PlantArgs {
+    /// ", sensor noise std [a, b, c] (seed s)" when there is noise, else nothing.
+    fn noise_text(&self) -> String {
+        self.noise_std.as_ref().map_or(String::new(), |std| {
+            format!(", sensor noise std {std:?} (seed {})", self.noise_seed)
+        })
+    }
+
     fn model(&self) -> Model {
         Model::gtm_pitch(self.theta_star_scale)
     }
@@ -113,10 +120,12 @@ impl PlantArgs {
 impl SimArgs {
     fn config(&self, default_duration_s: f64) -> Result<SimConfig> {
         let duration = self.duration_s.unwrap_or(default_duration_s);
-        SimConfig::new(duration, self.dt_s, self.integrator).map_err(|e| {
+        let mut config = SimConfig::new(duration, self.dt_s, self.integrator).map_err(|e| {
             let text = e.to_string().replace("duration_s", "--duration-s");
             anyhow::anyhow!(text.replace("dt_s", "--dt-s"))
-        })
+        })?;
+        config.max_substeps = self.max_substeps;
+        Ok(config)
     }
 }
 
@@ -128,8 +137,14 @@ fn flight(
 ) -> Result<(Flight, Controller)> {
     let model = plant.model();
     let c = controller.resolve(&model)?;
-    let flight = Flight::new(model, c, delay_ms / 1e3, plant.command());
-    flight.validate().context("invalid flight")?;
+    let mut flight = Flight::new(model, c, delay_ms / 1e3, plant.command());
+    flight.noise = plant.noise_std.clone().map(|std| SensorNoise {
+        std,
+        seed: plant.noise_seed,
+    });
+    flight
+        .validate()
+        .map_err(|e| anyhow::anyhow!(e.to_string().replace("sensor noise", "--noise-std")))?;
     Ok((flight, c))
 }
 
@@ -149,6 +164,7 @@ fn metrics_json(m: &crate::metrics::RunMetrics) -> serde_json::Map<String, serde
             json_number(m.get(name).expect("a listed metric")),
         );
     }
+    out.insert("rho_bound_note".into(), m.rho_bound_note.into());
     out.insert("theta_final".into(), m.theta_final.clone().into());
     let side = (m.gamma_final.len() as f64).sqrt().round() as usize;
     let rows: Vec<Vec<f64>> = m

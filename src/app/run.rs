@@ -8,8 +8,9 @@ use super::EXIT_OK;
 use crate::campaign::{self, Campaign};
 use crate::cli::RunArgs;
 use crate::gate::Rule;
+use crate::metrics::Outcome;
 use crate::run::{self, ProgressMode, RunOptions};
-use crate::summary::{ControllerSummary, PairComparison};
+use crate::summary::{ControllerSummary, OUTCOMES, PairComparison};
 
 /// Default root of run directories.
 const RESULTS: &str = "results";
@@ -103,17 +104,23 @@ pub(super) fn print_summary(summaries: &[ControllerSummary]) {
         return;
     };
     let ci = format!("{:.0}% CI", first.confidence * 100.0);
+    let labels = OUTCOMES.map(Outcome::label);
+    let counts = |values: Vec<String>| {
+        values
+            .iter()
+            .zip(labels)
+            .map(|(v, l)| format!("{v:>w$}", w = l.len()))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
     println!(
-        "{:<18} {:>6} {:>8} {:>8} {:>19}  {:>7} {:>7} {:>8} {:>7}  {:>13} {:>13}",
+        "{:<18} {:>6} {:>8} {:>8} {:>19}  {}  {:>13} {:>13}",
         "controller",
         "runs",
         "failures",
         "rate",
         ci,
-        "bounded",
-        "growing",
-        "diverged",
-        "nonfin",
+        labels.join(" "),
         "ise_theta p50",
         "max|th err| p99"
     );
@@ -123,16 +130,13 @@ pub(super) fn print_summary(summaries: &[ControllerSummary]) {
                 .map_or("-".to_string(), |v| format!("{v:.4e}"))
         };
         println!(
-            "{:<18} {:>6} {:>8} {:>8.4} {:>19}  {:>7} {:>7} {:>8} {:>7}  {:>13} {:>13}",
+            "{:<18} {:>6} {:>8} {:>8.4} {:>19}  {}  {:>13} {:>13}",
             s.controller,
             s.runs,
             s.failures,
             s.failure_rate,
             format!("[{:.4}, {:.4}]", s.failure_rate_lower, s.failure_rate_upper),
-            s.outcomes[0],
-            s.outcomes[1],
-            s.outcomes[2],
-            s.outcomes[3],
+            counts(s.outcomes.iter().map(u64::to_string).collect()),
             q("ise_theta", "p50"),
             q("max_abs_theta_error_rad", "p99"),
         );

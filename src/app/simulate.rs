@@ -33,6 +33,7 @@ pub fn run(args: &SimulateArgs) -> Result<u8> {
             ("delay_ms", json!(args.delay_ms)),
             ("step_rad", json!(args.plant.step_rad)),
             ("theta_star_scale", json!(args.plant.theta_star_scale)),
+            ("noise_std", json!(args.plant.noise_std)),
             ("duration_s", json!(config.duration_s)),
             ("dt_s", json!(config.dt_s)),
             ("integrator", json!(config.integrator.to_string())),
@@ -54,11 +55,12 @@ fn print_table(
     m: &RunMetrics,
 ) {
     println!(
-        "{} = {controller}\ngtm-pitch, theta* x {}, step {} rad, delay {} ms, {} s at dt {} s ({})\n",
+        "{} = {controller}\ngtm-pitch, theta* x {}, step {} rad, delay {} ms{}, {} s at dt {} s ({})\n",
         args.controller.controller,
         args.plant.theta_star_scale,
         args.plant.step_rad,
         args.delay_ms,
+        args.plant.noise_text(),
         config.duration_s,
         config.dt_s,
         config.integrator
@@ -87,13 +89,59 @@ fn print_table(
             "Frobenius",
         ),
         (
+            "growth_rate_per_s",
+            format!(
+                "{:+.5} (standard error {:.5})",
+                m.growth_rate_per_s, m.growth_rate_se_per_s
+            ),
+            "1/s, of a small perturbation",
+        ),
+        (
+            "verdict_window_s",
+            format!("{:.3}", m.verdict_window_s),
+            "s",
+        ),
+        (
+            "limit_cycle",
+            if m.limit_cycle_amplitude_rad.is_nan() {
+                "-".to_string()
+            } else {
+                format!(
+                    "{:.6e} rad at {:.3} Hz",
+                    m.limit_cycle_amplitude_rad, m.limit_cycle_frequency_hz
+                )
+            },
+            "",
+        ),
+        (
             "oscillation_growth",
             format!("{:.4}", m.oscillation_growth),
             "last fifth / fifth before",
         ),
         ("resets", m.resets.to_string(), ""),
+        (
+            "stiffness_max_per_s",
+            format!("{:.1}", m.stiffness_max_per_s),
+            "1/s",
+        ),
+        ("substeps_max", m.substeps_max.to_string(), ""),
     ];
     for (name, value, unit) in rows {
         println!("  {name:<24} {value:<40} {unit}");
+    }
+    if !m.dt_needed_s.is_nan() {
+        println!(
+            "  {:<24} {:<40} s",
+            "dt_needed_s",
+            format!("{:.3e}", m.dt_needed_s)
+        );
+    }
+    match m.rho_bound_note {
+        Some(why) => println!("  {:<24} {:<40} ({why})", "rho_bound", "-"),
+        None => println!(
+            "  {:<24} {:<40} eq. 13",
+            "rho_bound",
+            format!("{:.6e}", m.rho_bound)
+        ),
     }
 }

@@ -100,6 +100,8 @@ pub struct SimSection {
     pub dt_s: Option<Spanned<f64>>,
     pub integrator: Option<Spanned<String>>,
     pub divergence_norm: Option<Spanned<f64>>,
+    /// Most sub-steps a stiff step may be split into (1: never).
+    pub max_substeps: Option<Spanned<i64>>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -161,6 +163,8 @@ pub struct CommandSection {
 #[serde(deny_unknown_fields)]
 pub struct FailureSection {
     pub require_bounded: Option<bool>,
+    /// A limit cycle above this amplitude (rad) fails.
+    pub limit_cycle_max_amplitude_rad: Option<f64>,
     pub max_abs_e: Option<f64>,
     pub max_abs_theta_error_rad: Option<f64>,
     pub max_abs_q: Option<f64>,

@@ -16,7 +16,7 @@ use super::sampler::SamplerKind;
 use super::scenario::{COMMAND_KINDS, CommandKind};
 use crate::law::Controller;
 use crate::margin::Search;
-use crate::metrics::RunMetrics;
+use crate::metrics::{Outcome, RunMetrics};
 use crate::model::{Basis, Design, Model, Plant, gtm_pitch, gtm_pitch_design};
 use crate::sim::{Integrator, SimConfig};
 
@@ -88,17 +88,27 @@ pub struct CommandPlan {
 /// What makes a run a failure.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FailureCriteria {
-    /// Runs that are not bounded (diverged, non-finite, growing oscillation) fail.
+    /// Runs that are not stable (growing oscillation, undecided, diverged, non-finite,
+    /// integrator limit) fail.
     pub require_bounded: bool,
+    /// A limit cycle fails when its amplitude in the tracked state exceeds this (rad).
+    pub limit_cycle_max_amplitude_rad: f64,
     /// Upper limits on metrics, by metric name.
     pub limits: Vec<(&'static str, f64)>,
 }
 
 impl FailureCriteria {
-    /// The first criterion the run breaks: its outcome when it is not bounded, or the name of
-    /// the metric over its limit; `None` when the run passes.
+    /// The first criterion the run breaks: its outcome when it is not stable or a limit cycle
+    /// above the amplitude limit, or the name of the metric over its limit; `None` when the
+    /// run passes.
     pub fn evaluate(&self, m: &RunMetrics) -> Option<String> {
-        if self.require_bounded && !m.outcome.is_bounded() {
+        if self.require_bounded && !m.outcome.is_stable() {
+            return Some(m.outcome.as_str().to_string());
+        }
+        if m.outcome == Outcome::LimitCycle
+            && (m.limit_cycle_amplitude_rad.is_nan()
+                || m.limit_cycle_amplitude_rad > self.limit_cycle_max_amplitude_rad)
+        {
             return Some(m.outcome.as_str().to_string());
         }
         self.limits
@@ -113,6 +123,9 @@ const DURATION_S: f64 = 40.0;
 const DT_S: f64 = 0.001;
 const CONFIDENCE: f64 = 0.95;
 const STEP_RAD: f64 = 0.1;
+/// Largest limit cycle that passes (rad): MIL-F-8785C 3.2.2.1.3 calls residual pitch
+/// oscillations above 3 mils excessive for Levels 1 and 2.
+pub const LIMIT_CYCLE_MAX_AMPLITUDE_RAD: f64 = 0.003;
 
 /// Context for errors: the file name and its text.
 struct Ctx<'a> {
@@ -233,6 +246,26 @@ fn resolve_sim(ctx: &Ctx<'_>, s: &super::file::SimSection) -> Result<SimConfig, 
         dt_s: get(&s.dt_s, DT_S),
         integrator,
         divergence_norm: get(&s.divergence_norm, SimConfig::DIVERGENCE_NORM),
+        max_substeps: SimConfig::MAX_SUBSTEPS,
+    };
+    let config = match &s.max_substeps {
+        None => config,
+        Some(v) => SimConfig {
+            max_substeps: u32::try_from(*v.get_ref())
+                .ok()
+                .filter(|n| *n >= 1)
+                .ok_or_else(|| {
+                    ctx.err(
+                        Some(v.span()),
+                        format!(
+                            "sim.max_substeps must be a whole number from 1 (never split a step) \
+                             to 4294967295, got {}",
+                            v.get_ref()
+                        ),
+                    )
+                })?,
+            ..config
+        },
     };
     config.validate().map_err(|e| {
         let span = [&s.duration_s, &s.dt_s, &s.divergence_norm]
@@ -384,7 +417,7 @@ fn resolve_controllers(
             ));
         }
         let notes = controller
-            .validate(&model.design)
+            .validate(model)
             .map_err(|e| ctx.err(span.clone(), format!("[[controller]] {name}: {e}")))?;
         warnings.extend(notes.into_iter().map(|w| format!("controller {name}: {w}")));
         controllers.push(NamedController { name, controller });
@@ -628,6 +661,7 @@ fn resolve_failure(
     let Some(s) = section else {
         return Ok(FailureCriteria {
             require_bounded: true,
+            limit_cycle_max_amplitude_rad: LIMIT_CYCLE_MAX_AMPLITUDE_RAD,
             limits: Vec::new(),
         });
     };
@@ -654,8 +688,21 @@ fn resolve_failure(
             limits.push((name, v));
         }
     }
+    let limit_cycle_max_amplitude_rad = f
+        .limit_cycle_max_amplitude_rad
+        .unwrap_or(LIMIT_CYCLE_MAX_AMPLITUDE_RAD);
+    if limit_cycle_max_amplitude_rad.is_nan() || limit_cycle_max_amplitude_rad <= 0.0 {
+        return Err(ctx.err(
+            Some(s.span()),
+            format!(
+                "failure.limit_cycle_max_amplitude_rad is the largest acceptable limit cycle, a \
+                 number > 0 (inf lets every limit cycle pass); got {limit_cycle_max_amplitude_rad}"
+            ),
+        ));
+    }
     Ok(FailureCriteria {
         require_bounded: f.require_bounded.unwrap_or(true),
+        limit_cycle_max_amplitude_rad,
         limits,
     })
 }

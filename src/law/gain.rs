@@ -32,7 +32,8 @@ pub struct Gain {
     /// Γ(0) = `gamma0` I.
     pub gamma0: f64,
     pub update: GainUpdate,
-    /// Projection (eq. 38): Γ stops changing once its Frobenius norm reaches R0.
+    /// Projection (eq. 38): Γ stops changing while its Frobenius norm is at or above R0 and the
+    /// covariance update would raise it.
     pub projection_r0: Option<f64>,
     pub reset: Option<Reset>,
     /// Gain normalization (eqs. 41, 42): the law uses Γ / (1 + Φᵀ R Φ) with R = r I.
@@ -78,6 +79,31 @@ impl Gain {
             (GainUpdate::Fixed, Some(_)) => "normalization",
             (GainUpdate::Fixed, None) => "fixed",
         }
+    }
+
+    /// Projection keeps ‖Γ‖_F ≤ R0, so Γ(0) and the reset's Γc must start inside the bound; on
+    /// `m` basis functions ‖γ I‖_F = γ √m.
+    pub(super) fn validate_projection(&self, m: usize) -> Result<(), LawError> {
+        let Some(r0) = self.projection_r0 else {
+            return Ok(());
+        };
+        let root_m = (m as f64).sqrt();
+        let starts = std::iter::once(("Γ(0)", self.gamma0)).chain(
+            self.reset
+                .and_then(|r| r.gamma_c)
+                .map(|gc| ("the reset's Γc", gc)),
+        );
+        for (what, gamma) in starts {
+            let norm = gamma * root_m;
+            if norm > r0 {
+                return Err(LawError::Invalid(format!(
+                    "projection_r0 = {r0} is below the Frobenius norm of {what} = {gamma} I, \
+                     which is {gamma} * sqrt({m}) = {norm:.6} on {m} basis functions; projection \
+                     (eq. 38) bounds ||Γ||_F by R0: raise it to at least {norm:.6} or lower {what}"
+                )));
+            }
+        }
+        Ok(())
     }
 
     pub(super) fn validate(&self) -> Result<(), LawError> {

@@ -22,7 +22,7 @@ pub use gain::{Gain, GainUpdate, Reset};
 pub use preset::{PRESETS, preset};
 pub use spec::{ControllerSpec, GAIN_KINDS, GainSpec};
 
-use crate::model::Design;
+use crate::model::Model;
 
 /// Errors in a law's parameters.
 #[derive(Debug, thiserror::Error)]
@@ -92,11 +92,13 @@ pub struct Controller {
 }
 
 impl Controller {
-    /// Checks every parameter; returns warnings for settings that are allowed but outside the
-    /// paper's theory.
-    pub fn validate(&self, design: &Design) -> Result<Vec<String>, LawError> {
+    /// Checks every parameter on `model`; returns warnings for settings that are allowed but
+    /// outside the paper's theory.
+    pub fn validate(&self, model: &Model) -> Result<Vec<String>, LawError> {
         self.law.validate()?;
         self.gain.validate()?;
+        self.gain.validate_projection(model.plant.m())?;
+        let design = &model.design;
         let mut warnings = Vec::new();
         if let (GainUpdate::Covariance { eta, .. }, true) =
             (self.gain.update, self.law != Law::None)

@@ -40,22 +40,22 @@ mod tests {
 
     #[test]
     fn every_preset_exists_and_is_valid() {
-        let design = Model::gtm_pitch(1.0).design;
+        let model = Model::gtm_pitch(1.0);
         for (name, _) in PRESETS {
             let c = preset(name).unwrap();
-            assert_eq!(c.validate(&design).unwrap(), Vec::<String>::new(), "{name}");
+            assert_eq!(c.validate(&model).unwrap(), Vec::<String>::new(), "{name}");
         }
         assert!(preset("ocm-cov-beta0.7").is_none());
     }
 
     #[test]
     fn theorem_condition_is_warned_about() {
-        let design = Model::gtm_pitch(1.0).design;
+        let model = Model::gtm_pitch(1.0);
         let c = Controller {
             law: Law::Ocm { nu: 0.1 },
             gain: Gain::covariance(GAMMA, 0.0, 0.4),
         };
-        let warnings = c.validate(&design).unwrap();
+        let warnings = c.validate(&model).unwrap();
         assert_eq!(warnings.len(), 1);
         assert!(warnings[0].contains("Theorem 1"), "{}", warnings[0]);
     }

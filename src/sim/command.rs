@@ -47,6 +47,27 @@ impl Command {
         }
     }
 
+    /// The largest |r(t)| the command reaches.
+    pub fn peak(&self) -> f64 {
+        match self {
+            Command::Step { amplitude, .. }
+            | Command::Doublet { amplitude, .. }
+            | Command::Square { amplitude, .. }
+            | Command::Sine { amplitude, .. }
+            | Command::Chirp { amplitude, .. } => amplitude.abs(),
+            Command::Holds(holds) => holds.iter().map(|(_, v)| v.abs()).fold(0.0, f64::max),
+        }
+    }
+
+    /// The fundamental frequency of a periodic command (sine, square), in Hz.
+    pub fn fundamental_hz(&self) -> Option<f64> {
+        match *self {
+            Command::Sine { frequency_hz, .. } => Some(frequency_hz).filter(|f| *f > 0.0),
+            Command::Square { period_s, .. } => Some(1.0 / period_s),
+            _ => None,
+        }
+    }
+
     /// The command at time `t` (seconds).
     pub fn value(&self, t: f64) -> f64 {
         match *self {

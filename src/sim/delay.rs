@@ -7,6 +7,7 @@
 use std::collections::VecDeque;
 
 /// A delay of `td` seconds on a p-wide control signal sampled every `dt`.
+#[derive(Clone, Debug)]
 pub struct DelayLine {
     width: usize,
     /// Whole samples of delay.
@@ -40,6 +41,16 @@ impl DelayLine {
             // Grows one sample a step up to `whole + 2`: a delay longer than the run never
             // allocates more than the run has steps.
             history: VecDeque::new(),
+        }
+    }
+
+    /// Moves the stored controls to `base + scale (self - base)`, sample by sample; both lines
+    /// must have seen the same number of pushes.
+    pub fn blend_from(&mut self, base: &DelayLine, scale: f64) {
+        for (own, base) in self.history.iter_mut().zip(&base.history) {
+            own.iter_mut()
+                .zip(base)
+                .for_each(|(o, b)| *o = b + scale * (*o - b));
         }
     }
 

@@ -19,6 +19,14 @@ pub enum Integrator {
 
 impl Integrator {
     pub const NAMES: [&'static str; 2] = ["rk4", "euler"];
+
+    /// Largest h |λ| for which the method is stable on ẏ = λ y with real λ < 0.
+    pub fn stability_limit(self) -> f64 {
+        match self {
+            Integrator::Rk4 => 2.785,
+            Integrator::Euler => 2.0,
+        }
+    }
 }
 
 impl fmt::Display for Integrator {
@@ -42,6 +50,7 @@ impl FromStr for Integrator {
 }
 
 /// An integrator with its scratch buffers, so a step allocates nothing.
+#[derive(Clone, Debug)]
 pub struct Stepper {
     method: Integrator,
     k: [Vec<f64>; 4],
@@ -125,6 +134,29 @@ mod tests {
     fn euler_converges_with_order_one() {
         let order = (error(Integrator::Euler, 2000) / error(Integrator::Euler, 4000)).log2();
         assert!((order - 1.0).abs() < 0.05, "order {order}");
+    }
+
+    #[test]
+    fn stability_limits_are_where_the_methods_stop_being_stable() {
+        // ẏ = λ y, λ < 0: |y| must not grow at h λ just inside the limit, and must outside.
+        struct Decay(f64);
+        impl System for Decay {
+            fn derivative(&mut self, _t: f64, y: &[f64], dy: &mut [f64]) {
+                dy[0] = self.0 * y[0];
+            }
+        }
+        for method in [Integrator::Rk4, Integrator::Euler] {
+            let grows = |h_lambda: f64| {
+                let mut y = [1.0];
+                let mut stepper = Stepper::new(method, 1);
+                for _ in 0..1000 {
+                    stepper.step(&mut Decay(-1000.0), 0.0, &mut y, h_lambda / 1000.0);
+                }
+                y[0].abs() > 1.0
+            };
+            let limit = method.stability_limit();
+            assert!(!grows(0.999 * limit) && grows(1.001 * limit), "{method}");
+        }
     }
 
     #[test]

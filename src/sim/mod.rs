@@ -1,30 +1,26 @@
 //! The closed loop of the paper flown in time: plant with matched uncertainty and input delay,
-//! reference model, nominal controller and adaptive law, advanced by a fixed-step integrator.
+//! reference model, nominal controller and adaptive law, advanced by a fixed-step integrator
+//! (see [`closed_loop`] for a step, and for the twin flown beside the loop to judge its
+//! stability).
 //!
-//! Each step of length dt:
-//! 1. the control u_k = -Kx x + Kr r - Θᵀ Φ(x) is computed from the state at t_k;
-//! 2. the delay line turns it into the plant input u(t_k - td), held over the step;
-//! 3. the integrator advances x, xm, Θ and Γ together to t_k + dt;
-//! 4. projection, gain reset and divergence checks act on the new state.
-//!
-//! A run that diverges or produces a non-finite number stops early; that is an outcome
-//! ([`Stop`]), never a panic.
+//! A run that diverges, produces a non-finite number or needs more sub-steps than allowed
+//! stops early; that is an outcome ([`Stop`]), never a panic.
 
+pub mod closed_loop;
 mod command;
 mod delay;
+mod dynamics;
 mod integrator;
 
+pub use closed_loop::fly;
 pub use command::Command;
 pub use delay::DelayLine;
 pub use integrator::{Integrator, Stepper, System};
 
-use nalgebra::{DMatrix, DMatrixView, DVectorView, DVectorViewMut};
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
+use nalgebra::DMatrix;
 
-use crate::law::{Controller, GainUpdate, Law};
-use crate::model::{Basis, Model};
+use crate::law::Controller;
+use crate::model::Model;
 
 /// Errors in simulation settings.
 #[derive(Debug, thiserror::Error)]
@@ -47,15 +43,24 @@ pub struct SimConfig {
     pub integrator: Integrator,
     /// A run stops as diverged once ‖x‖ exceeds this.
     pub divergence_norm: f64,
+    /// Most sub-steps a step may be split into when the adaptive law is too stiff for the
+    /// integrator at dt; beyond it the run stops as `integrator_limit`.
+    pub max_substeps: u32,
 }
 
 impl SimConfig {
-    /// Default divergence bound on ‖x‖: far beyond any state a flight-control loop that still
-    /// works reaches, near enough that a blow-up is caught quickly.
-    pub const DIVERGENCE_NORM: f64 = 100.0;
+    /// Default divergence bound on ‖x‖: 10 rad (573°) is far beyond any state a flight-control
+    /// loop that still works reaches, and near enough that a blow-up ends quickly: OCM's
+    /// stiffness grows with ‖x‖², so the last decade up to 100 would take thousands of
+    /// sub-steps a step and decide nothing the twin has not.
+    pub const DIVERGENCE_NORM: f64 = 10.0;
 
     /// Most steps a run may take: beyond it a typo in dt_s, not a plan, is the likely cause.
     pub const MAX_STEPS: f64 = 1e9;
+
+    /// Default cap on sub-steps: dt / 4096 is 0.24 µs at dt = 1 ms, enough for OCM's ν term
+    /// with Γ = 3000 I up to ‖x‖ ≈ 100, ten times the default divergence bound.
+    pub const MAX_SUBSTEPS: u32 = 4096;
 
     /// Checks the settings: dt > 0, dt ≤ duration, all finite.
     pub fn new(duration_s: f64, dt_s: f64, integrator: Integrator) -> Result<Self, SimError> {
@@ -64,6 +69,7 @@ impl SimConfig {
             dt_s,
             integrator,
             divergence_norm: Self::DIVERGENCE_NORM,
+            max_substeps: Self::MAX_SUBSTEPS,
         };
         cfg.validate()?;
         Ok(cfg)
@@ -73,6 +79,11 @@ impl SimConfig {
         positive("duration_s", self.duration_s)?;
         positive("dt_s", self.dt_s)?;
         positive("divergence_norm", self.divergence_norm)?;
+        if self.max_substeps == 0 {
+            return Err(SimError::Invalid(
+                "max_substeps must be at least 1 (1 never splits a step)".into(),
+            ));
+        }
         if self.dt_s > self.duration_s {
             return Err(SimError::Invalid(format!(
                 "dt_s = {} is longer than duration_s = {}; the step must fit in the run",
@@ -144,7 +155,7 @@ pub struct Actuator {
 
 impl Actuator {
     /// Limits `u` in place given the previous output `last`.
-    fn apply(&self, u: &mut [f64], last: &[f64], dt: f64) {
+    pub(crate) fn apply(&self, u: &mut [f64], last: &[f64], dt: f64) {
         for (u, last) in u.iter_mut().zip(last) {
             if let Some(rate) = self.rate_limit {
                 *u = u.clamp(last - rate * dt, last + rate * dt);
@@ -221,6 +232,28 @@ impl Flight {
         Ok(())
     }
 
+    /// Which uncertainty is in effect at time t: 0 before the onset, 1 the plant's Θ*, 2 and
+    /// on the changes. A new epoch is a new plant.
+    pub fn uncertainty_epoch(&self, t: f64) -> usize {
+        if t < self.uncertainty_onset_s {
+            return 0;
+        }
+        1 + self
+            .uncertainty_changes
+            .iter()
+            .filter(|c| t >= c.at_s)
+            .count()
+    }
+
+    /// Time of the last change of the plant at or before `t_end`: the uncertainty's onset or a
+    /// later change (0 when Θ* is there from the start).
+    pub fn last_plant_change_s(&self, t_end: f64) -> f64 {
+        std::iter::once(self.uncertainty_onset_s)
+            .chain(self.uncertainty_changes.iter().map(|c| c.at_s))
+            .filter(|t| *t <= t_end)
+            .fold(0.0, f64::max)
+    }
+
     /// Θ* in effect at time t.
     fn theta_star_at(&self, t: f64) -> Option<&DMatrix<f64>> {
         if t < self.uncertainty_onset_s {
@@ -250,6 +283,13 @@ pub struct Sample<'a> {
     pub gamma_scale: f64,
     /// Θ* in effect (m × p, column-major; zero before the uncertainty's onset).
     pub theta_star: &'a [f64],
+    /// Growth of the twin's distance from the loop since it was last injected (natural log; 0
+    /// at injection): a small perturbation's growth.
+    pub twin_growth: f64,
+    /// The twin was injected at this sample (t = 0, or a change of the plant).
+    pub twin_injected: bool,
+    /// Estimated largest |λ| of the loop's fast modes at this sample (1/s).
+    pub stiffness: f64,
 }
 
 /// Receives every sample of a run: metrics, traces.
@@ -291,6 +331,8 @@ pub enum Stop {
     Diverged,
     /// A state became NaN or infinite.
     NonFinite,
+    /// The adaptive law became too stiff to integrate, even in `max_substeps` sub-steps.
+    IntegratorLimit,
 }
 
 /// The end of a run.
@@ -301,400 +343,10 @@ pub struct Flown {
     pub t_end_s: f64,
     /// Number of gain resets (eq. 40) that fired.
     pub resets: u32,
-}
-
-/// Flies `flight` with `config`, handing every sample to `observer`.
-pub fn fly(flight: &Flight, config: &SimConfig, observer: &mut impl Observer) -> Flown {
-    ClosedLoop::new(flight, config).run(flight, config, observer)
-}
-
-/// Offsets of x, xm, Θ and Γ in the flat state vector.
-#[derive(Clone, Copy)]
-struct Layout {
-    n: usize,
-    m: usize,
-    p: usize,
-}
-
-impl Layout {
-    fn theta(&self) -> usize {
-        2 * self.n
-    }
-    fn gamma(&self) -> usize {
-        2 * self.n + self.m * self.p
-    }
-    fn len(&self) -> usize {
-        self.gamma() + self.m * self.m
-    }
-}
-
-/// The right-hand side of the closed loop over one step, with scratch space.
-struct Dynamics {
-    dims: Layout,
-    a: DMatrix<f64>,
-    b: DMatrix<f64>,
-    am: DMatrix<f64>,
-    bm0: Vec<f64>,
-    pb: DMatrix<f64>,
-    w: DMatrix<f64>,
-    basis: Basis,
-    law: Law,
-    update: GainUpdate,
-    projection_r0: Option<f64>,
-    normalization_r: Option<f64>,
-    command: Command,
-    /// Held over the step: the delayed control, Θ* (zero before the onset) and the noise.
-    u_plant: Vec<f64>,
-    theta_star: DMatrix<f64>,
-    noise: Option<Vec<f64>>,
-    /// Φ of the true state (the plant's uncertainty) and of the measured one (the law's).
-    phi_true: Vec<f64>,
-    x_meas: Vec<f64>,
-    phi: Vec<f64>,
-    up: Vec<f64>,
-    e: Vec<f64>,
-    theta_phi: Vec<f64>,
-    s: Vec<f64>,
-    g: Vec<f64>,
-    gphi: Vec<f64>,
-}
-
-impl Dynamics {
-    /// 1 / (1 + r ΦᵀΦ) for R = r I, with Φ already in `self.phi`.
-    fn normalizer(r: Option<f64>, phi: &[f64]) -> f64 {
-        r.map_or(1.0, |r| {
-            1.0 / (1.0 + r * phi.iter().map(|v| v * v).sum::<f64>())
-        })
-    }
-}
-
-impl System for Dynamics {
-    fn derivative(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
-        let Layout { n, m, p } = self.dims;
-        let x = DVectorView::from_slice(&y[..n], n);
-        let xm = DVectorView::from_slice(&y[n..2 * n], n);
-        let theta = DMatrixView::from_slice(&y[2 * n..2 * n + m * p], m, p);
-        let gamma = DMatrixView::from_slice(&y[2 * n + m * p..], m, m);
-        let (dx, rest) = dy.split_at_mut(n);
-        let (dxm, rest) = rest.split_at_mut(n);
-        let (dtheta, dgamma) = rest.split_at_mut(m * p);
-        self.basis.eval(&y[..n], &mut self.phi_true);
-
-        // Plant: ẋ = A x + B [u(t - td) + Θ*ᵀ Φ(x)].
-        let mut up = DVectorViewMut::from_slice(&mut self.up, p);
-        up.copy_from_slice(&self.u_plant);
-        up.gemv_tr(
-            1.0,
-            &self.theta_star,
-            &DVectorView::from_slice(&self.phi_true, m),
-            1.0,
-        );
-        let mut dx = DVectorViewMut::from_slice(dx, n);
-        dx.gemv(1.0, &self.a, &x, 0.0);
-        dx.gemv(1.0, &self.b, &up, 1.0);
-
-        // Reference model: ẋm = Am xm + Bm r, the command on the first input.
-        let mut dxm = DVectorViewMut::from_slice(dxm, n);
-        dxm.gemv(1.0, &self.am, &xm, 0.0);
-        let r = self.command.value(t);
-        for (d, b) in dxm.iter_mut().zip(&self.bm0) {
-            *d += b * r;
-        }
-
-        if self.law == Law::None {
-            dtheta.fill(0.0);
-            dgamma.fill(0.0);
-            return;
-        }
-
-        // The law sees the measured state.
-        let x = match &self.noise {
-            Some(noise) => {
-                for ((xm, x), v) in self.x_meas.iter_mut().zip(&y[..n]).zip(noise) {
-                    *xm = x + v;
-                }
-                self.basis.eval(&self.x_meas, &mut self.phi);
-                DVectorView::from_slice(&self.x_meas, n)
-            }
-            None => {
-                self.phi.copy_from_slice(&self.phi_true);
-                x
-            }
-        };
-        let phi = DVectorView::from_slice(&self.phi, m);
-
-        // s = Bᵀ P e, and the law's error signal g (the bracket of eq. 9 times B).
-        for (e, (xm, x)) in self.e.iter_mut().zip(xm.iter().zip(x.iter())) {
-            *e = xm - x;
-        }
-        let e = DVectorView::from_slice(&self.e, n);
-        let mut s = DVectorViewMut::from_slice(&mut self.s, p);
-        s.gemv_tr(1.0, &self.pb, &e, 0.0);
-        let mut g = DVectorViewMut::from_slice(&mut self.g, p);
-        g.copy_from(&s);
-        if let Law::Ocm { nu } = self.law {
-            // g = Bᵀ P e - ν (Φᵀ Θ Bᵀ P Am⁻¹ B)ᵀ = s - ν Wᵀ Θᵀ Φ
-            let mut theta_phi = DVectorViewMut::from_slice(&mut self.theta_phi, p);
-            theta_phi.gemv_tr(1.0, &theta, &phi, 0.0);
-            g.gemv_tr(-nu, &self.w, &theta_phi, 1.0);
-        }
-
-        // Θ̇ = -Γn (Φ gᵀ + c Θ), Γn the (possibly normalized) gain, c the leakage.
-        let mut gphi = DVectorViewMut::from_slice(&mut self.gphi, m);
-        gphi.gemv(1.0, &gamma, &phi, 0.0);
-        let scale = Self::normalizer(self.normalization_r, &self.phi);
-        let gphi = DVectorView::from_slice(&self.gphi, m);
-        let g = DVectorView::from_slice(&self.g, p);
-        let mut dtheta = nalgebra::DMatrixViewMut::from_slice(dtheta, m, p);
-        dtheta.ger(-scale, &gphi, &g, 0.0);
-        let leakage = match self.law {
-            Law::SigmaMod { sigma } => sigma,
-            Law::EMod { mu } => mu * DVectorView::from_slice(&self.s, p).norm(),
-            _ => 0.0,
-        };
-        if leakage != 0.0 {
-            dtheta.gemm(-scale * leakage, &gamma, &theta, 1.0);
-        }
-
-        // Γ̇ = β Γ - η Γ Φ Φᵀ Γ / (1 + Φᵀ R Φ), frozen beyond the projection bound.
-        let mut dgamma = nalgebra::DMatrixViewMut::from_slice(dgamma, m, m);
-        match self.update {
-            GainUpdate::Fixed => dgamma.fill(0.0),
-            GainUpdate::Covariance {
-                beta,
-                eta,
-                normalized_r,
-            } => {
-                let frozen = self.projection_r0.is_some_and(|r0| gamma.norm() > r0);
-                if frozen {
-                    dgamma.fill(0.0);
-                } else {
-                    let norm = Self::normalizer(normalized_r, &self.phi);
-                    dgamma.copy_from(&gamma);
-                    dgamma *= beta;
-                    // Γ Φ Φᵀ Γ = (Γ Φ)(Γ Φ)ᵀ since Γ is symmetric.
-                    dgamma.ger(-eta * norm, &gphi, &gphi, 1.0);
-                }
-            }
-        }
-    }
-}
-
-/// A closed loop being flown: its dynamics, integrator, delay line and state.
-struct ClosedLoop {
-    dyn_: Dynamics,
-    stepper: Stepper,
-    delay: DelayLine,
-    y: Vec<f64>,
-    gamma_before: Vec<f64>,
-    u: Vec<f64>,
-    /// The actuator's output of the step before, for the rate limit.
-    u_last: Vec<f64>,
-    kx: DMatrix<f64>,
-    kr0: Vec<f64>,
-    reset_armed: bool,
-    noise: Option<(Vec<f64>, ChaCha8Rng)>,
-}
-
-impl ClosedLoop {
-    fn new(flight: &Flight, config: &SimConfig) -> Self {
-        let Model { plant, design } = &flight.model;
-        let (n, m, p) = (plant.n(), plant.m(), plant.p());
-        let dims = Layout { n, m, p };
-        let mut y = vec![0.0; dims.len()];
-        y[..n].copy_from_slice(&flight.x0);
-        y[n..2 * n].copy_from_slice(&flight.xm0);
-        let gain = &flight.controller.gain;
-        for i in 0..m {
-            y[dims.gamma() + i * m + i] = gain.gamma0;
-        }
-        let dyn_ = Dynamics {
-            dims,
-            a: plant.a.clone(),
-            b: plant.b.clone(),
-            am: design.am.clone(),
-            bm0: design.bm.column(0).iter().copied().collect(),
-            pb: design.pb.clone(),
-            w: design.bt_p_aminv_b.clone(),
-            basis: plant.basis,
-            law: flight.controller.law,
-            update: gain.update,
-            projection_r0: gain.projection_r0,
-            normalization_r: gain.normalization_r,
-            command: flight.command.clone(),
-            u_plant: vec![0.0; p],
-            theta_star: DMatrix::zeros(m, p),
-            noise: flight.noise.as_ref().map(|_| vec![0.0; n]),
-            phi_true: vec![0.0; m],
-            x_meas: vec![0.0; n],
-            phi: vec![0.0; m],
-            up: vec![0.0; p],
-            e: vec![0.0; n],
-            theta_phi: vec![0.0; p],
-            s: vec![0.0; p],
-            g: vec![0.0; p],
-            gphi: vec![0.0; m],
-        };
-        ClosedLoop {
-            dyn_,
-            stepper: Stepper::new(config.integrator, dims.len()),
-            delay: DelayLine::new(flight.delay_s, config.dt_s, p),
-            y,
-            gamma_before: vec![0.0; m * m],
-            u: vec![0.0; p],
-            u_last: vec![0.0; p],
-            kx: design.kx.clone(),
-            kr0: design.kr.column(0).iter().copied().collect(),
-            reset_armed: true,
-            noise: flight
-                .noise
-                .as_ref()
-                .map(|n| (n.std.clone(), ChaCha8Rng::seed_from_u64(n.seed))),
-        }
-    }
-
-    /// Draws this step's measurement noise into the dynamics and the measured state.
-    fn measure(&mut self) {
-        let n = self.dyn_.dims.n;
-        self.dyn_.x_meas.copy_from_slice(&self.y[..n]);
-        if let (Some((std, rng)), Some(noise)) = (&mut self.noise, &mut self.dyn_.noise) {
-            for ((v, s), x) in noise.iter_mut().zip(std.iter()).zip(&mut self.dyn_.x_meas) {
-                let z: f64 = rng.sample(StandardNormal);
-                *v = s * z;
-                *x += *v;
-            }
-        }
-    }
-
-    /// u = -Kx x + Kr r - Θᵀ Φ(x) of the measured state, written into `self.u`.
-    fn control(&mut self, r: f64) {
-        let Layout { n, m, p } = self.dyn_.dims;
-        self.measure();
-        let x = DVectorView::from_slice(&self.dyn_.x_meas, n);
-        self.dyn_.basis.eval(&self.dyn_.x_meas, &mut self.dyn_.phi);
-        let phi = DVectorView::from_slice(&self.dyn_.phi, m);
-        let theta = DMatrixView::from_slice(&self.y[2 * n..2 * n + m * p], m, p);
-        let mut u = DVectorViewMut::from_slice(&mut self.u, p);
-        u.gemv(-1.0, &self.kx, &x, 0.0);
-        u.gemv_tr(-1.0, &theta, &phi, 1.0);
-        for (u, k) in u.iter_mut().zip(&self.kr0) {
-            *u += k * r;
-        }
-    }
-
-    fn run(mut self, flight: &Flight, config: &SimConfig, observer: &mut impl Observer) -> Flown {
-        let dims = self.dyn_.dims;
-        let (n, g0) = (dims.n, dims.gamma());
-        let steps = config.steps();
-        let dt = config.dt_s;
-        let mut resets = 0;
-        let mut stop = Stop::Completed;
-        for k in 0..=steps {
-            let t = k as f64 * dt;
-            match flight.theta_star_at(t) {
-                Some(ts) => self.dyn_.theta_star.copy_from(ts),
-                None => self.dyn_.theta_star.fill(0.0),
-            }
-            let r = flight.command.value(t);
-            self.control(r);
-            flight.actuator.apply(&mut self.u, &self.u_last, dt);
-            self.u_last.copy_from_slice(&self.u);
-            self.delay.push(&self.u, &mut self.dyn_.u_plant);
-            observer.observe(&Sample {
-                t,
-                x: &self.y[..n],
-                xm: &self.y[n..2 * n],
-                r,
-                u: &self.u,
-                u_plant: &self.dyn_.u_plant,
-                theta: &self.y[dims.theta()..g0],
-                gamma: &self.y[g0..],
-                gamma_scale: Dynamics::normalizer(self.dyn_.normalization_r, &self.dyn_.phi),
-                theta_star: self.dyn_.theta_star.as_slice(),
-            });
-            if k == steps || stop == Stop::Diverged {
-                return Flown {
-                    stop,
-                    t_end_s: t,
-                    resets,
-                };
-            }
-            self.gamma_before.copy_from_slice(&self.y[g0..]);
-            self.stepper.step(&mut self.dyn_, t, &mut self.y, dt);
-            self.project(&flight.controller);
-            resets += u32::from(self.reset(&flight.controller));
-            if self.y.iter().any(|v| !v.is_finite()) {
-                return Flown {
-                    stop: Stop::NonFinite,
-                    t_end_s: t + dt,
-                    resets,
-                };
-            }
-            // A diverged state is observed once more (its size is a metric), then the run ends.
-            let x_norm = self.y[..n].iter().map(|v| v * v).sum::<f64>().sqrt();
-            if x_norm > config.divergence_norm {
-                stop = Stop::Diverged;
-            }
-        }
-        unreachable!("the loop returns at k == steps")
-    }
-
-    /// Projection (eq. 38) over a step: when the step takes ‖Γ‖ past R0, Γ stops where it
-    /// crosses R0 (the step is cut at the root s of ‖Γ_k + s ΔΓ‖ = R0).
-    fn project(&mut self, controller: &Controller) {
-        let Some(r0) = controller.gain.projection_r0 else {
-            return;
-        };
-        let g0 = self.dyn_.dims.gamma();
-        let new = &mut self.y[g0..];
-        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
-        if dot(new, new).sqrt() <= r0 {
-            return;
-        }
-        let old = &self.gamma_before;
-        let delta: Vec<f64> = new.iter().zip(old).map(|(n, o)| n - o).collect();
-        let (a, b, c) = (
-            dot(&delta, &delta),
-            dot(old, &delta),
-            dot(old, old) - r0 * r0,
-        );
-        // c ≤ 0 because ‖Γ_k‖ ≤ R0, so the root in [0, 1] exists; clamp for rounding.
-        let s = ((-b + (b * b - a * c).max(0.0).sqrt()) / a).clamp(0.0, 1.0);
-        for ((n, o), d) in new.iter_mut().zip(old).zip(&delta) {
-            *n = o + s * d;
-        }
-        let norm = dot(new, new).sqrt();
-        if norm > r0 {
-            new.iter_mut().for_each(|v| *v *= r0 / norm);
-        }
-    }
-
-    /// Gain reset (eq. 40): Γ ← Γc when ‖e‖ rises above the threshold. It re-arms once ‖e‖ is
-    /// back below, so one excursion resets once. Returns whether it fired.
-    fn reset(&mut self, controller: &Controller) -> bool {
-        let Some(reset) = controller.gain.reset else {
-            return false;
-        };
-        let Layout { n, m, .. } = self.dyn_.dims;
-        let e_norm = (0..n)
-            .map(|i| (self.y[n + i] - self.y[i]).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        if e_norm <= reset.threshold {
-            self.reset_armed = true;
-            return false;
-        }
-        if !self.reset_armed {
-            return false;
-        }
-        self.reset_armed = false;
-        let gc = reset.gamma_c.unwrap_or(controller.gain.gamma0);
-        let g0 = self.dyn_.dims.gamma();
-        let gamma = &mut self.y[g0..];
-        gamma.fill(0.0);
-        for i in 0..m {
-            gamma[i * m + i] = gc;
-        }
-        true
-    }
+    /// Largest stiffness estimate met (1/s).
+    pub stiffness_max: f64,
+    /// Most sub-steps one step needed (1 when the law never was too stiff for dt).
+    pub substeps_max: u32,
+    /// With [`Stop::IntegratorLimit`]: the step that would have been stable (s).
+    pub dt_needed_s: Option<f64>,
 }

@@ -1,5 +1,5 @@
-//! The time history of one run: t, x, xm, r, u, the delayed u, Θ and the gain Γ the law used,
-//! one row a step, written as CSV or Parquet according to the file's extension.
+//! The time history of one run: t, x, xm, r, u, the delayed u, Θ, the gain Γ the law used,
+//! the twin's log growth (the verdict's perturbation) and the stiffness estimate, one row a step, written as CSV or Parquet according to the file's extension.
 
 use std::io::Write;
 use std::path::Path;
@@ -42,6 +42,8 @@ impl Trace {
         for j in 0..m {
             names.extend((0..m).map(|i| format!("gamma_{i}{j}")));
         }
+        names.push("twin_growth".into());
+        names.push("stiffness_per_s".into());
         let columns = vec![Vec::new(); names.len()];
         Trace { names, columns }
     }
@@ -114,7 +116,8 @@ impl Observer for Trace {
             .chain(s.u.iter().copied())
             .chain(s.u_plant.iter().copied())
             .chain(s.theta.iter().copied())
-            .chain(s.gamma.iter().map(|g| g * s.gamma_scale));
+            .chain(s.gamma.iter().map(|g| g * s.gamma_scale))
+            .chain([s.twin_growth, s.stiffness]);
         for (column, v) in self.columns.iter_mut().zip(values) {
             column.push(v);
         }
@@ -157,7 +160,8 @@ mod tests {
             ["t_s", "x_alpha", "x_theta", "x_q", "xm_alpha"]
         );
         assert!(names.contains(&"gamma_22") && names.contains(&"u_delayed"));
-        assert_eq!(names.len(), 1 + 3 + 3 + 1 + 1 + 1 + 3 + 9);
+        assert_eq!(names[names.len() - 2..], ["twin_growth", "stiffness_per_s"]);
+        assert_eq!(names.len(), 1 + 3 + 3 + 1 + 1 + 1 + 3 + 9 + 2);
     }
 
     #[test]

@@ -202,19 +202,13 @@ fn outcomes_tell_bounded_growing_and_diverged_apart() {
 }
 
 #[test]
-fn theorem_bound_is_reported_where_the_theorem_applies() {
+fn theorem_bound_is_reported_only_where_the_theorem_applies() {
     let run = |controller: &str, extra: &[&str]| {
-        let mut args = vec![
-            "simulate",
-            "--controller",
-            controller,
-            "--delay-ms",
-            "20",
-            "--json",
-        ];
+        let mut args = vec!["simulate", "--controller", controller, "--json"];
         args.extend_from_slice(extra);
         adaptmc_json(&args)
     };
+    // Theorem 1's case: OCM, covariance gain with beta = 0, no delay.
     let cov = run("ocm-cov", &[]);
     let rho = cov["rho_bound"].as_f64().unwrap();
     let observed = cov["ultimate_bound_e"].as_f64().unwrap();
@@ -222,8 +216,53 @@ fn theorem_bound_is_reported_where_the_theorem_applies() {
         rho.is_finite() && observed < rho,
         "observed {observed}, rho {rho}"
     );
-    // No bound for laws outside the theorem, or when η breaks its condition.
-    assert!(run("ocm", &[])["rho_bound"].is_null());
-    assert!(run("mrac", &[])["rho_bound"].is_null());
-    assert!(run("ocm-cov", &["--eta", "0.6"])["rho_bound"].is_null());
+    assert!(cov["rho_bound_note"].is_null());
+    // Everywhere else no bound, and the reason.
+    for (controller, extra, why) in [
+        ("ocm-cov", &["--delay-ms", "20"][..], "input delay"),
+        ("ocm-cov-beta0.5", &[][..], "beta > 0"),
+        ("ocm-cov", &["--eta", "0.6"][..], "eta >= nu lambda_min"),
+        ("ocm-cov", &["--reset-threshold", "0.01"][..], "gain reset"),
+        ("ocm", &[][..], "not a covariance gain"),
+        ("mrac", &[][..], "not the ocm law"),
+    ] {
+        let out = run(controller, extra);
+        assert!(out["rho_bound"].is_null(), "{controller} {extra:?}");
+        assert_eq!(out["rho_bound_note"], why, "{controller} {extra:?}");
+    }
+}
+
+#[test]
+fn a_gain_outside_the_projection_bound_is_refused() {
+    // Γ(0) = 3000 I has Frobenius norm 3000 √3 = 5196.15 on the aircraft's three states.
+    let out = adaptmc(&[
+        "simulate",
+        "--controller",
+        "ocm-cov",
+        "--projection-r0",
+        "5000",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--projection-r0")
+            && stderr.contains("Frobenius")
+            && stderr.contains("5196.15"),
+        "{stderr}"
+    );
+    assert!(out.stdout.is_empty());
+    // The reset's Γc too.
+    let out = adaptmc(&[
+        "simulate",
+        "--controller",
+        "ocm-cov",
+        "--projection-r0",
+        "6000",
+        "--reset-threshold",
+        "0.005",
+        "--gamma-c",
+        "4000",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("6928.2"));
 }

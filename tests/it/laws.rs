@@ -2,8 +2,11 @@
 //! aircraft with a 50 ms delay: each pair must fly the same trajectory, sample for sample.
 
 use adaptmc::law::{Controller, Gain, GainUpdate, Law, preset};
+use adaptmc::metrics::measure;
 use adaptmc::model::Model;
-use adaptmc::sim::{Command, Flight, Integrator, Observer, Sample, SimConfig, fly};
+use adaptmc::sim::{
+    Actuator, Command, Flight, Integrator, Observer, Sample, SensorNoise, SimConfig, fly,
+};
 use proptest::prelude::*;
 
 /// Every sample's state, Θ and Γ, flattened.
@@ -128,6 +131,27 @@ impl Observer for MaxGammaNorm {
     }
 }
 
+/// A covariance gain with forgetting factor β bounded by projection at R0.
+fn projected(beta: f64, eta: f64, r0: f64) -> Controller {
+    Controller {
+        law: Law::Ocm { nu: 0.2 },
+        gain: Gain {
+            update: GainUpdate::Covariance {
+                beta,
+                eta,
+                normalized_r: None,
+            },
+            projection_r0: Some(r0),
+            ..Gain::fixed(3000.0)
+        },
+    }
+}
+
+/// Whether two values of a metric agree to `rel` relative (NaN agrees with NaN).
+fn agree(a: f64, b: f64, rel: f64) -> bool {
+    (a.is_nan() && b.is_nan()) || (a - b).abs() <= rel * a.abs().max(b.abs()) + 1e-15
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
     #[test]
@@ -139,36 +163,51 @@ proptest! {
         step in 0.02f64..0.3,
     ) {
         // Γ(0) = 3000 I has norm 5196; with β > 0 it grows toward R0 and must stop there.
-        let controller = Controller {
-            law: Law::Ocm { nu: 0.2 },
-            gain: Gain {
-                update: GainUpdate::Covariance { beta, eta, normalized_r: None },
-                projection_r0: Some(r0),
-                ..Gain::fixed(3000.0)
-            },
-        };
-        let flight = Flight::new(Model::gtm_pitch(1.0), controller, delay_ms / 1e3, Command::step(step));
+        let flight = Flight::new(Model::gtm_pitch(1.0), projected(beta, eta, r0), delay_ms / 1e3, Command::step(step));
         let config = SimConfig::new(8.0, 0.002, Integrator::Rk4).unwrap();
         let mut max = MaxGammaNorm(0.0);
         fly(&flight, &config, &mut max);
         prop_assert!(max.0 <= r0 * (1.0 + 1e-12), "max |Gamma| {} > R0 {}", max.0, r0);
+    }
+
+    #[test]
+    fn results_are_continuous_in_the_projection_bound(
+        beta in 0.0f64..2.0,
+        eta in 0.0f64..0.45,
+        r0 in 5200.0f64..9000.0,
+        delay_ms in 0.0f64..120.0,
+        step in 0.02f64..0.3,
+    ) {
+        // R0 and R0 (1 + 1e-9) fly the same run to 1e-6 on every metric, and projection
+        // never makes a number non-finite. A run that diverges ends at the step where ‖x‖
+        // passes its bound, a discrete event, so only its outcome is compared.
+        let config = SimConfig::new(20.0, 0.001, Integrator::Rk4).unwrap();
+        let run = |r0: f64| {
+            let flight = Flight::new(Model::gtm_pitch(1.0), projected(beta, eta, r0), delay_ms / 1e3, Command::step(step));
+            measure(&flight, &config, &mut ())
+        };
+        let (a, b) = (run(r0), run(r0 * (1.0 + 1e-9)));
+        prop_assert_ne!(a.outcome, adaptmc::metrics::Outcome::NonFinite);
+        prop_assert_eq!(a.outcome, b.outcome);
+        if a.t_end_s == config.duration_s {
+            for name in adaptmc::metrics::RunMetrics::NAMES {
+                let (x, y) = (a.get(name).unwrap(), b.get(name).unwrap());
+                prop_assert!(agree(x, y, 1e-6), "{}: {} vs {}", name, x, y);
+            }
+            for (x, y) in a.theta_final.iter().chain(&a.gamma_final).zip(b.theta_final.iter().chain(&b.gamma_final)) {
+                prop_assert!(agree(*x, *y, 1e-6), "theta or gamma: {} vs {}", x, y);
+            }
+        }
     }
 }
 
 #[test]
 fn projection_binds_when_the_gain_grows() {
     // Without projection β = 2 drives ‖Γ‖ far past 6000 in 8 s; with it Γ stops at R0.
-    let grow = |projection_r0| Controller {
-        law: Law::Ocm { nu: 0.2 },
-        gain: Gain {
-            update: GainUpdate::Covariance {
-                beta: 2.0,
-                eta: 0.0,
-                normalized_r: None,
-            },
-            projection_r0,
-            ..Gain::fixed(3000.0)
-        },
+    let grow = |projection_r0: Option<f64>| {
+        let mut c = projected(2.0, 0.0, 1.0);
+        c.gain.projection_r0 = projection_r0;
+        c
     };
     let run = |c| {
         let flight = Flight::new(Model::gtm_pitch(1.0), c, 0.0, Command::step(0.1));
@@ -193,4 +232,34 @@ fn reset_restores_the_gain_when_the_error_grows() {
     let config = SimConfig::new(10.0, 0.001, Integrator::Rk4).unwrap();
     let flown = fly(&flight, &config, &mut ());
     assert!(flown.resets >= 1, "{flown:?}");
+}
+
+#[test]
+fn theorem_bound_is_null_with_noise_or_actuator_limits() {
+    let flight = || {
+        Flight::new(
+            Model::gtm_pitch(1.0),
+            preset("ocm-cov").unwrap(),
+            0.0,
+            Command::step(0.1),
+        )
+    };
+    let config = SimConfig::new(10.0, 0.001, Integrator::Rk4).unwrap();
+    let clean = measure(&flight(), &config, &mut ());
+    assert!(clean.rho_bound.is_finite() && clean.rho_bound_note.is_none());
+    let mut noisy = flight();
+    noisy.noise = Some(SensorNoise {
+        std: vec![0.0005, 0.0005, 0.001],
+        seed: 1,
+    });
+    let mut limited = flight();
+    limited.actuator = Actuator {
+        position_limit: Some(0.35),
+        rate_limit: None,
+    };
+    for (f, why) in [(noisy, "sensor noise"), (limited, "actuator limits")] {
+        let m = measure(&f, &config, &mut ());
+        assert!(m.rho_bound.is_nan(), "{why}");
+        assert_eq!(m.rho_bound_note, Some(why));
+    }
 }

@@ -6,3 +6,4 @@ mod gate;
 mod laws;
 mod support;
 mod table1;
+mod verdict;

@@ -5,32 +5,63 @@ use arrow::array::{Array, Float64Array, StringArray};
 use crate::support::{adaptmc_json, column, read};
 
 #[test]
-fn table1_matches_the_paper_where_it_should() {
+fn table1_pins_what_is_known() {
     let out = adaptmc_json(&["reproduce", "table1", "--json"]);
     let rows = out["rows"].as_array().unwrap();
-    let margin = |name: &str| {
-        let row = rows.iter().find(|r| r["controller"] == name).unwrap();
-        (
-            row["margin_ms"].as_f64().unwrap(),
-            row["paper_ms"].as_f64().unwrap(),
-        )
-    };
-    for name in ["mrac", "ocm", "ocm-norm"] {
-        let (ours, paper) = margin(name);
-        assert!(
-            (ours - paper).abs() <= 10.0,
-            "{name}: {ours} vs paper {paper}"
-        );
-    }
-    let (none, _) = margin("none");
-    assert!((none - 550.0).abs() <= 20.0, "none: {none}");
-    // The covariance rows are reported, whatever they are; they must at least be margins.
-    for name in ["ocm-cov", "ocm-cov-beta0.5"] {
-        let (ours, _) = margin(name);
-        assert!(ours > 0.0 && ours < 700.0, "{name}: {ours}");
-    }
     assert_eq!(rows.len(), 6);
     assert_eq!(out["settings"]["dt_s"], 0.001);
+    let row = |name: &str| rows.iter().find(|r| r["controller"] == name).unwrap();
+    let ms = |name: &str, key: &str| row(name)[key].as_f64().unwrap();
+
+    // The analytic margins of the reference (gtm-example.md): the non-adaptive loop on the
+    // uncertain plant, 563.8 ms, and OCM's Γ → ∞ limit at ν = 0.2, 81.1 ms.
+    let analytic = row("none")["analytic"]["delay_ms"].as_f64().unwrap();
+    assert!((analytic - 563.8).abs() <= 0.5, "{analytic}");
+    let limit = row("ocm")["ocm_limit"]["delay_ms"].as_f64().unwrap();
+    assert!((limit - 81.1).abs() <= 0.5, "{limit}");
+    // The simulation search finds the analytic margin of the linear loop to its resolution
+    // plus the verdict's growth tolerance (0.002 /s, about 1 ms here).
+    let searched = ms("none", "margin_ms");
+    assert!(
+        (searched - analytic).abs() <= 2.0,
+        "{searched} vs {analytic}"
+    );
+
+    // The 10 ms scan's last stable delay equals the paper's value for MRAC, OCM and
+    // normalization, as the README says.
+    for name in ["mrac", "ocm", "ocm-norm"] {
+        assert_eq!(ms(name, "grid_margin_ms"), ms(name, "paper_ms"), "{name}");
+    }
+    // Covariance with beta = 0 where independent checks found it (160 to 170 ms).
+    let cov = ms("ocm-cov", "margin_ms");
+    assert!((160.0..=170.0).contains(&cov), "{cov}");
+
+    // And every row as the README states it.
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+    let table = readme
+        .split("$ adaptmc reproduce table1")
+        .nth(1)
+        .expect("the README shows reproduce table1");
+    for r in rows {
+        let name = r["controller"].as_str().unwrap();
+        let line = table
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(name))
+            .unwrap_or_else(|| panic!("README has no Table 1 row {name}"));
+        // Columns are two or more spaces apart: controller, label, paper, adaptmc, grid, ...
+        let fields: Vec<&str> = line
+            .split("  ")
+            .map(str::trim)
+            .filter(|f| !f.is_empty())
+            .collect();
+        let stated: f64 = fields[3].trim_start_matches(">=").parse().unwrap();
+        let margin = r["margin_ms"].as_f64().unwrap();
+        assert!(
+            (stated - margin).abs() < 0.051,
+            "README says {stated} ms for {name}, reproduce gives {margin:.2}"
+        );
+    }
 }
 
 #[test]

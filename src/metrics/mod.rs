@@ -1,50 +1,79 @@
 //! Per-run metrics from the samples of a closed loop, and the run's outcome.
 //!
-//! The outcome tells apart a run that stayed bounded, one whose oscillation still grows at the
-//! end (slow instability, as near a delay margin), one that diverged and one that went
-//! non-finite. Growth compares the oscillation amplitude of e over the last fifth of the run with
-//! the fifth before it: the amplitude of a window is the norm of the half ranges (max - min) / 2
-//! of each component of e, so a steady offset does not count, only oscillation. It is judged only
-//! when the command is steady over both fifths: a command still moving there excites e anew, and
-//! then only divergence tells instability.
+//! The outcome says whether the loop is stable ([`verdict`]): `bounded`, `limit_cycle` (a
+//! sustained oscillation), `growing_oscillation` (unstable, not yet diverged), `undecided` (the
+//! run is too short to tell), or how it stopped: `diverged` (‖x‖ past the bound), `non_finite`,
+//! `integrator_limit` (the law too stiff to integrate even in sub-steps).
 //!
-//! Every metric is accumulated sample by sample in constant memory.
+//! Every metric but the limit-cycle test (which keeps at most 8192 samples) is accumulated
+//! sample by sample in constant memory.
 
-use nalgebra::DMatrix;
+mod theorem;
+pub mod verdict;
 
-use crate::law::{GainUpdate, Law};
+use theorem::Theorem;
+use verdict::{Stability, Verdict};
+
 use crate::sim::{Flight, Flown, Observer, Sample, SimConfig, Stop, fly};
 
 /// How a run ended, as stored in the result tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Outcome {
     Bounded,
+    LimitCycle,
     GrowingOscillation,
+    Undecided,
     Diverged,
     NonFinite,
+    IntegratorLimit,
 }
 
 impl Outcome {
+    /// Every outcome, in the order of the summary's `outcome_*` columns.
+    pub const ALL: [Outcome; 7] = [
+        Outcome::Bounded,
+        Outcome::LimitCycle,
+        Outcome::GrowingOscillation,
+        Outcome::Undecided,
+        Outcome::Diverged,
+        Outcome::NonFinite,
+        Outcome::IntegratorLimit,
+    ];
+
     pub fn as_str(self) -> &'static str {
         match self {
             Outcome::Bounded => "bounded",
+            Outcome::LimitCycle => "limit_cycle",
             Outcome::GrowingOscillation => "growing_oscillation",
+            Outcome::Undecided => "undecided",
             Outcome::Diverged => "diverged",
             Outcome::NonFinite => "non_finite",
+            Outcome::IntegratorLimit => "integrator_limit",
         }
     }
 
-    pub fn is_bounded(self) -> bool {
-        self == Outcome::Bounded
+    /// A label of at most 8 characters, for tables printed on a terminal.
+    pub fn label(self) -> &'static str {
+        match self {
+            Outcome::Bounded => "bounded",
+            Outcome::LimitCycle => "lim.cyc",
+            Outcome::GrowingOscillation => "growing",
+            Outcome::Undecided => "undecid",
+            Outcome::Diverged => "diverged",
+            Outcome::NonFinite => "nonfin",
+            Outcome::IntegratorLimit => "int.lim",
+        }
+    }
+
+    /// Stable: bounded, with or without a sustained oscillation. Everything else is unstable,
+    /// undecided or stopped.
+    pub fn is_stable(self) -> bool {
+        matches!(self, Outcome::Bounded | Outcome::LimitCycle)
     }
 }
 
-/// When the last fifth's oscillation amplitude exceeds the previous fifth's by more than this
-/// fraction, the oscillation is growing.
-pub const GROWTH_TOLERANCE: f64 = 0.02;
-
-/// Oscillations smaller than this fraction of the reference model's peak ‖xm‖ are numerical
-/// rest, never growth.
+/// Oscillations of e in the last fifth of the run are compared with the fifth before when
+/// their amplitude exceeds this fraction of the reference model's peak ‖xm‖.
 const GROWTH_FLOOR: f64 = 1e-6;
 
 /// The metrics of one run.
@@ -66,9 +95,10 @@ pub struct RunMetrics {
     pub max_abs_du_rad_s: f64,
     /// Ultimate-bound estimate: max ‖e‖ over the last fifth of the run.
     pub ultimate_bound_e: f64,
-    /// Theorem 1's ultimate bound ρ (eq. 13) with Γ at the end; NaN where the theorem does not
-    /// apply (not OCM with a covariance gain meeting η < ν λmin).
+    /// Theorem 1's ultimate bound ρ (eq. 13) with the run's smallest λmin(Γ); NaN where the
+    /// theorem does not cover the run, with the reason in `rho_bound_note`.
     pub rho_bound: f64,
+    pub rho_bound_note: Option<&'static str>,
     /// Fraction of the energy of q above the reference model's bandwidth.
     pub hf_index_q: f64,
     /// Fraction of the energy of u above the reference model's bandwidth.
@@ -82,8 +112,23 @@ pub struct RunMetrics {
     /// Frobenius norm of `gamma_final`.
     pub gamma_norm_final: f64,
     /// Oscillation amplitude of e in the last fifth over that of the fifth before (NaN when the
-    /// run stopped early or did not oscillate measurably).
+    /// run stopped early or did not oscillate measurably); descriptive, not the verdict.
     pub oscillation_growth: f64,
+    /// The verdict's growth rate of a small perturbation over its evaluation window (1/s; NaN
+    /// when the run stopped early or the window was too short).
+    pub growth_rate_per_s: f64,
+    /// The growth rate's standard error (1/s): rates within a few of it are not resolved.
+    pub growth_rate_se_per_s: f64,
+    /// Length of the verdict's evaluation window (s).
+    pub verdict_window_s: f64,
+    /// A limit cycle's amplitude in the tracked state (rad) and frequency (Hz); NaN otherwise.
+    pub limit_cycle_amplitude_rad: f64,
+    pub limit_cycle_frequency_hz: f64,
+    /// Largest estimated |λ| of the loop's fast modes (1/s), most sub-steps a step needed, and
+    /// with `integrator_limit` the step that would have been stable (s; NaN otherwise).
+    pub stiffness_max_per_s: f64,
+    pub substeps_max: u32,
+    pub dt_needed_s: f64,
     pub outcome: Outcome,
     pub t_end_s: f64,
     /// Gain resets (eq. 40) that fired.
@@ -92,7 +137,7 @@ pub struct RunMetrics {
 
 impl RunMetrics {
     /// Names of the scalar metrics, as the result tables and campaign files spell them.
-    pub const NAMES: [&'static str; 16] = [
+    pub const NAMES: [&'static str; 24] = [
         "ise_theta",
         "l2_e",
         "max_abs_e",
@@ -107,6 +152,14 @@ impl RunMetrics {
         "theta_error_norm_final",
         "gamma_norm_final",
         "oscillation_growth",
+        "growth_rate_per_s",
+        "growth_rate_se_per_s",
+        "verdict_window_s",
+        "limit_cycle_amplitude_rad",
+        "limit_cycle_frequency_hz",
+        "stiffness_max_per_s",
+        "substeps_max",
+        "dt_needed_s",
         "resets",
         "t_end_s",
     ];
@@ -128,6 +181,14 @@ impl RunMetrics {
             "theta_error_norm_final" => self.theta_error_norm_final,
             "gamma_norm_final" => self.gamma_norm_final,
             "oscillation_growth" => self.oscillation_growth,
+            "growth_rate_per_s" => self.growth_rate_per_s,
+            "growth_rate_se_per_s" => self.growth_rate_se_per_s,
+            "verdict_window_s" => self.verdict_window_s,
+            "limit_cycle_amplitude_rad" => self.limit_cycle_amplitude_rad,
+            "limit_cycle_frequency_hz" => self.limit_cycle_frequency_hz,
+            "stiffness_max_per_s" => self.stiffness_max_per_s,
+            "substeps_max" => f64::from(self.substeps_max),
+            "dt_needed_s" => self.dt_needed_s,
             "resets" => f64::from(self.resets),
             "t_end_s" => self.t_end_s,
             _ => return None,
@@ -193,54 +254,6 @@ impl HighPass {
     }
 }
 
-/// What Theorem 1's bound needs: P, the law's constants and Θ*0 = ‖Θ*‖.
-#[derive(Clone, Debug)]
-struct TheoremInputs {
-    lambda_min_p: f64,
-    /// κ of eq. 15 (with Θ*0 the largest ‖Θ*‖ the run flies).
-    kappa: f64,
-}
-
-impl TheoremInputs {
-    /// The inputs, when the theorem covers this flight: OCM, ν > 0, a covariance gain (eq. 12)
-    /// with η < ν λmin(Bᵀ Am⁻ᵀ Q Am⁻¹ B). The plant's uncertainty is exactly Θ*ᵀ Φ, so ε0 = 0,
-    /// δ = 0 and ρ = κ sqrt(λmax(Γ⁻¹) / λmin(P)).
-    fn new(flight: &Flight) -> Option<Self> {
-        let Law::Ocm { nu } = flight.controller.law else {
-            return None;
-        };
-        let GainUpdate::Covariance { eta, .. } = flight.controller.gain.update else {
-            return None;
-        };
-        let d = &flight.model.design;
-        let margin = nu * d.lambda_min_c() - eta;
-        if nu <= 0.0 || margin <= 0.0 || flight.controller.gain.normalization_r.is_some() {
-            return None;
-        }
-        let theta_star_0 = std::iter::once(&flight.model.plant.theta_star)
-            .chain(flight.uncertainty_changes.iter().map(|c| &c.theta_star))
-            .map(|t| t.norm())
-            .fold(0.0, f64::max);
-        let kappa = 2.0 * nu * d.bt_p_aminv_b.norm() * theta_star_0 / margin;
-        Some(TheoremInputs {
-            lambda_min_p: d.p.clone().symmetric_eigenvalues().min(),
-            kappa,
-        })
-    }
-
-    fn rho(&self, gamma: &[f64]) -> f64 {
-        let m = (gamma.len() as f64).sqrt() as usize;
-        let lambda_min_gamma = DMatrix::from_column_slice(m, m, gamma)
-            .symmetric_eigenvalues()
-            .min();
-        if lambda_min_gamma > 0.0 {
-            self.kappa / (self.lambda_min_p * lambda_min_gamma).sqrt()
-        } else {
-            f64::INFINITY
-        }
-    }
-}
-
 /// Accumulates [`RunMetrics`] sample by sample, in constant memory.
 pub struct Recorder {
     tracked: usize,
@@ -258,12 +271,11 @@ pub struct Recorder {
     max_xm_norm: f64,
     /// Per-component (min, max) of e in the fifth before last and the last fifth.
     windows: [Vec<(f64, f64)>; 2],
-    /// (min, max) of the command over both windows.
-    r_range: (f64, f64),
     hf_q: HighPass,
     hf_u: HighPass,
     last_u: Vec<f64>,
-    theorem: Option<TheoremInputs>,
+    theorem: Theorem,
+    verdict: Verdict,
     theta: Vec<f64>,
     theta_star: Vec<f64>,
     gamma: Vec<f64>,
@@ -290,11 +302,16 @@ impl Recorder {
             ultimate_bound: 0.0,
             max_xm_norm: 0.0,
             windows: [Vec::new(), Vec::new()],
-            r_range: (f64::INFINITY, f64::NEG_INFINITY),
             hf_q: HighPass::new(cutoff, config.dt_s),
             hf_u: HighPass::new(cutoff, config.dt_s),
             last_u: Vec::new(),
-            theorem: TheoremInputs::new(flight),
+            theorem: Theorem::new(flight),
+            verdict: Verdict::new(
+                config.duration_s,
+                config.dt_s,
+                flight.last_plant_change_s(config.duration_s),
+                &flight.command,
+            ),
             theta: Vec::new(),
             theta_star: Vec::new(),
             gamma: Vec::new(),
@@ -318,17 +335,31 @@ impl Recorder {
         } else {
             f64::NAN
         };
-        let steady_command = self.r_range.1 <= self.r_range.0;
-        let outcome = match flown.stop {
-            Stop::Diverged => Outcome::Diverged,
-            Stop::NonFinite => Outcome::NonFinite,
-            Stop::Completed if steady_command && oscillation_growth > 1.0 + GROWTH_TOLERANCE => {
-                Outcome::GrowingOscillation
-            }
-            Stop::Completed => Outcome::Bounded,
+        let completed = flown.stop == Stop::Completed;
+        let findings = completed.then(|| self.verdict.finish());
+        let outcome = match (flown.stop, findings.map(|f| f.stability)) {
+            (Stop::Diverged, _) => Outcome::Diverged,
+            (Stop::NonFinite, _) => Outcome::NonFinite,
+            (Stop::IntegratorLimit, _) => Outcome::IntegratorLimit,
+            (Stop::Completed, Some(Stability::Unstable)) => Outcome::GrowingOscillation,
+            (Stop::Completed, Some(Stability::Undecided)) => Outcome::Undecided,
+            (Stop::Completed, Some(Stability::LimitCycle { .. })) => Outcome::LimitCycle,
+            (Stop::Completed, _) => Outcome::Bounded,
+        };
+        let (limit_cycle_amplitude_rad, limit_cycle_frequency_hz) =
+            match findings.map(|f| f.stability) {
+                Some(Stability::LimitCycle {
+                    amplitude,
+                    frequency_hz,
+                }) => (amplitude, frequency_hz),
+                _ => (f64::NAN, f64::NAN),
+            };
+        let rho = if completed {
+            self.theorem.rho(&self.gamma_raw)
+        } else {
+            Err("the run stopped early")
         };
         let norm = |v: &mut dyn Iterator<Item = f64>| v.map(|x| x * x).sum::<f64>().sqrt();
-        let completed = flown.stop == Stop::Completed;
         RunMetrics {
             ise_theta: self.ise,
             l2_e: self.e2.sqrt(),
@@ -342,10 +373,8 @@ impl Recorder {
             } else {
                 f64::NAN
             },
-            rho_bound: match &self.theorem {
-                Some(t) if completed => t.rho(&self.gamma_raw),
-                _ => f64::NAN,
-            },
+            rho_bound: rho.unwrap_or(f64::NAN),
+            rho_bound_note: rho.err(),
             hf_index_q: self.hf_q.index(),
             hf_index_u: self.hf_u.index(),
             theta_error_norm_final: norm(
@@ -355,6 +384,14 @@ impl Recorder {
             theta_final: self.theta,
             gamma_final: self.gamma,
             oscillation_growth,
+            growth_rate_per_s: findings.map_or(f64::NAN, |f| f.growth_rate),
+            growth_rate_se_per_s: findings.map_or(f64::NAN, |f| f.growth_rate_se),
+            verdict_window_s: findings.map_or(f64::NAN, |f| f.window_s),
+            limit_cycle_amplitude_rad,
+            limit_cycle_frequency_hz,
+            stiffness_max_per_s: flown.stiffness_max,
+            substeps_max: flown.substeps_max,
+            dt_needed_s: flown.dt_needed_s.unwrap_or(f64::NAN),
             outcome,
             t_end_s: flown.t_end_s,
             resets: flown.resets,
@@ -386,6 +423,9 @@ impl Observer for Recorder {
         let xm_norm = s.xm.iter().map(|v| v * v).sum::<f64>().sqrt();
         self.max_xm_norm = self.max_xm_norm.max(xm_norm);
         self.hf_q.push(s.x[self.rate]);
+        let rate_error = s.xm[self.rate] - s.x[self.rate];
+        self.verdict
+            .push(s.t, s.twin_growth, theta_error, rate_error);
         self.hf_u.push(s.u[0]);
 
         let fifth = self.duration_s / 5.0;
@@ -397,7 +437,6 @@ impl Observer for Recorder {
             None
         };
         if let Some(w) = window {
-            self.r_range = (self.r_range.0.min(s.r), self.r_range.1.max(s.r));
             let range = &mut self.windows[w];
             if range.is_empty() {
                 range.resize(s.x.len(), (f64::INFINITY, f64::NEG_INFINITY));

@@ -1,0 +1,318 @@
+//! The right-hand side of the closed loop over one step, and how stiff the adaptive law makes
+//! it.
+//!
+//! Over a step the plant input u(t - td), Θ* and the measurement noise are held; the
+//! integrator advances x, xm, Θ and Γ together.
+
+use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVectorView, DVectorViewMut};
+
+use super::{Command, Flight, System};
+use crate::law::{GainUpdate, Law};
+use crate::model::Basis;
+
+/// Offsets of x, xm, Θ and Γ in the flat state vector.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Layout {
+    pub n: usize,
+    pub m: usize,
+    pub p: usize,
+}
+
+impl Layout {
+    pub fn theta(&self) -> usize {
+        2 * self.n
+    }
+    pub fn gamma(&self) -> usize {
+        2 * self.n + self.m * self.p
+    }
+    pub fn len(&self) -> usize {
+        self.gamma() + self.m * self.m
+    }
+}
+
+/// Constants of the stiffness estimate, computed once a flight.
+#[derive(Clone, Debug)]
+struct StiffnessConstants {
+    /// Spectral radius of W = Bᵀ P Am⁻¹ B (the OCM term's weighting).
+    w: f64,
+    /// Largest eigenvalue of Bᵀ P B (the adaptive loop's stiffness).
+    bt_p_b: f64,
+    /// A bound on the spectral radius of the plant and the reference model.
+    plant: f64,
+}
+
+/// The closed loop's right-hand side, with its held inputs and scratch space.
+#[derive(Clone, Debug)]
+pub(super) struct Dynamics {
+    pub dims: Layout,
+    a: DMatrix<f64>,
+    b: DMatrix<f64>,
+    am: DMatrix<f64>,
+    bm0: Vec<f64>,
+    pb: DMatrix<f64>,
+    w: DMatrix<f64>,
+    pub basis: Basis,
+    law: Law,
+    update: GainUpdate,
+    pub normalization_r: Option<f64>,
+    command: Command,
+    stiffness: StiffnessConstants,
+    /// Held over the step: the delayed control, Θ* (zero before the onset) and the noise.
+    pub u_plant: Vec<f64>,
+    pub theta_star: DMatrix<f64>,
+    pub noise: Option<Vec<f64>>,
+    /// The covariance update runs at this fraction of its rate (projection, eq. 38).
+    pub gamma_rate: f64,
+    /// Φ of the true state (the plant's uncertainty) and of the measured one (the law's).
+    phi_true: Vec<f64>,
+    pub x_meas: Vec<f64>,
+    pub phi: Vec<f64>,
+    up: Vec<f64>,
+    e: Vec<f64>,
+    theta_phi: Vec<f64>,
+    s: Vec<f64>,
+    g: Vec<f64>,
+    gphi: Vec<f64>,
+}
+
+/// Largest |λ| of a square matrix.
+fn spectral_radius(m: &DMatrix<f64>) -> f64 {
+    m.clone()
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max)
+}
+
+impl Dynamics {
+    pub fn new(flight: &Flight) -> Self {
+        let plant = &flight.model.plant;
+        let design = &flight.model.design;
+        let (n, m, p) = (plant.n(), plant.m(), plant.p());
+        let gain = &flight.controller.gain;
+        let theta_star_norm = std::iter::once(&plant.theta_star)
+            .chain(flight.uncertainty_changes.iter().map(|c| &c.theta_star))
+            .map(DMatrix::norm)
+            .fold(0.0, f64::max);
+        let bt_p_b = plant.b.transpose() * &design.pb;
+        let stiffness = StiffnessConstants {
+            w: spectral_radius(&design.bt_p_aminv_b),
+            bt_p_b: spectral_radius(&bt_p_b),
+            // ρ(A + B Θ*ᵀ) ≤ ‖A‖ + ‖B‖ ‖Θ*‖ in any norm, the Frobenius one here.
+            plant: spectral_radius(&design.am)
+                .max(plant.a.norm() + plant.b.norm() * theta_star_norm),
+        };
+        Dynamics {
+            dims: Layout { n, m, p },
+            a: plant.a.clone(),
+            b: plant.b.clone(),
+            am: design.am.clone(),
+            bm0: design.bm.column(0).iter().copied().collect(),
+            pb: design.pb.clone(),
+            w: design.bt_p_aminv_b.clone(),
+            basis: plant.basis,
+            law: flight.controller.law,
+            update: gain.update,
+            normalization_r: gain.normalization_r,
+            command: flight.command.clone(),
+            stiffness,
+            u_plant: vec![0.0; p],
+            theta_star: DMatrix::zeros(m, p),
+            noise: flight.noise.as_ref().map(|_| vec![0.0; n]),
+            gamma_rate: 1.0,
+            phi_true: vec![0.0; m],
+            x_meas: vec![0.0; n],
+            phi: vec![0.0; m],
+            up: vec![0.0; p],
+            e: vec![0.0; n],
+            theta_phi: vec![0.0; p],
+            s: vec![0.0; p],
+            g: vec![0.0; p],
+            gphi: vec![0.0; m],
+        }
+    }
+
+    /// 1 / (1 + r ΦᵀΦ) for R = r I.
+    pub fn normalizer(r: Option<f64>, phi: &[f64]) -> f64 {
+        r.map_or(1.0, |r| {
+            1.0 / (1.0 + r * phi.iter().map(|v| v * v).sum::<f64>())
+        })
+    }
+
+    /// ⟨Γ, Γ̇⟩_F of the covariance update at state `y`: positive when the update raises
+    /// ‖Γ‖_F. Uses the held noise and overwrites the measured-state scratch.
+    pub fn gamma_update_direction(&mut self, y: &[f64]) -> f64 {
+        let GainUpdate::Covariance {
+            beta,
+            eta,
+            normalized_r,
+        } = self.update
+        else {
+            return 0.0;
+        };
+        let Layout { n, m, p } = self.dims;
+        self.x_meas.copy_from_slice(&y[..n]);
+        if let Some(v) = &self.noise {
+            self.x_meas.iter_mut().zip(v).for_each(|(x, v)| *x += v);
+        }
+        self.basis.eval(&self.x_meas, &mut self.phi);
+        let gamma = DMatrixView::from_slice(&y[2 * n + m * p..], m, m);
+        let phi = DVectorView::from_slice(&self.phi, m);
+        let g = gamma * phi;
+        // ⟨Γ, β Γ - c (Γ Φ)(Γ Φ)ᵀ⟩_F = β ‖Γ‖² - c (ΓΦ)ᵀ Γ (ΓΦ)
+        let c = eta * Self::normalizer(normalized_r, &self.phi);
+        beta * gamma.norm_squared() - c * (g.transpose() * gamma * &g)[(0, 0)]
+    }
+
+    /// An estimate of the largest |λ| of the closed loop's Jacobian at state `y`, from the
+    /// fast modes the adaptive law adds (with c = Φᵀ Γn Φ, Γn the gain the law uses):
+    /// - the adaptive loop, z̈ ≈ -c Bᵀ P B z for z = Θ̃ᵀ Φ: |λ| ≈ sqrt(c λmax(Bᵀ P B));
+    /// - OCM's damping of Θ by ν Γn Φ Φᵀ Θ W: ν c ρ(W);
+    /// - σ- and e-modification's leakage: σ ‖Γn‖ and μ ‖Bᵀ P e‖ ‖Γn‖;
+    /// - the covariance update's own decay, 2 η Φᵀ Γ Φ / (1 + Φᵀ R Φ);
+    /// - and the plant's and reference model's own.
+    ///
+    /// Needs `self.phi` of the step's measured state.
+    pub fn stiffness(&mut self, y: &[f64]) -> f64 {
+        let Layout { n, m, p } = self.dims;
+        let k = &self.stiffness;
+        if self.law == Law::None {
+            return k.plant;
+        }
+        let gamma = DMatrixView::from_slice(&y[2 * n + m * p..], m, m);
+        let phi = DVectorView::from_slice(&self.phi, m);
+        let phi_gamma_phi = phi.dot(&(gamma * phi)).max(0.0);
+        let scale = Self::normalizer(self.normalization_r, &self.phi);
+        let c = scale * phi_gamma_phi;
+        let mut rho = k.plant.max((c * k.bt_p_b).sqrt());
+        let gamma_norm = scale * gamma.norm();
+        rho = rho.max(match self.law {
+            Law::Ocm { nu } => nu * c * k.w,
+            Law::SigmaMod { sigma } => sigma * gamma_norm,
+            Law::EMod { mu } => {
+                for (e, (xm, x)) in self.e.iter_mut().zip(y[n..2 * n].iter().zip(&self.x_meas)) {
+                    *e = xm - x;
+                }
+                let e = DVectorView::from_slice(&self.e, n);
+                let s = self.pb.tr_mul(&e);
+                mu * s.norm() * gamma_norm
+            }
+            Law::None | Law::Mrac => 0.0,
+        });
+        if let GainUpdate::Covariance {
+            eta, normalized_r, ..
+        } = self.update
+        {
+            rho = rho.max(2.0 * eta * Self::normalizer(normalized_r, &self.phi) * phi_gamma_phi);
+        }
+        rho
+    }
+}
+
+impl System for Dynamics {
+    fn derivative(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
+        let Layout { n, m, p } = self.dims;
+        let x = DVectorView::from_slice(&y[..n], n);
+        let xm = DVectorView::from_slice(&y[n..2 * n], n);
+        let theta = DMatrixView::from_slice(&y[2 * n..2 * n + m * p], m, p);
+        let gamma = DMatrixView::from_slice(&y[2 * n + m * p..], m, m);
+        let (dx, rest) = dy.split_at_mut(n);
+        let (dxm, rest) = rest.split_at_mut(n);
+        let (dtheta, dgamma) = rest.split_at_mut(m * p);
+        self.basis.eval(&y[..n], &mut self.phi_true);
+
+        // Plant: ẋ = A x + B [u(t - td) + Θ*ᵀ Φ(x)].
+        let mut up = DVectorViewMut::from_slice(&mut self.up, p);
+        up.copy_from_slice(&self.u_plant);
+        up.gemv_tr(
+            1.0,
+            &self.theta_star,
+            &DVectorView::from_slice(&self.phi_true, m),
+            1.0,
+        );
+        let mut dx = DVectorViewMut::from_slice(dx, n);
+        dx.gemv(1.0, &self.a, &x, 0.0);
+        dx.gemv(1.0, &self.b, &up, 1.0);
+
+        // Reference model: ẋm = Am xm + Bm r, the command on the first input.
+        let mut dxm = DVectorViewMut::from_slice(dxm, n);
+        dxm.gemv(1.0, &self.am, &xm, 0.0);
+        let r = self.command.value(t);
+        for (d, b) in dxm.iter_mut().zip(&self.bm0) {
+            *d += b * r;
+        }
+
+        if self.law == Law::None {
+            dtheta.fill(0.0);
+            dgamma.fill(0.0);
+            return;
+        }
+
+        // The law sees the measured state.
+        let x = match &self.noise {
+            Some(noise) => {
+                for ((xm, x), v) in self.x_meas.iter_mut().zip(&y[..n]).zip(noise) {
+                    *xm = x + v;
+                }
+                self.basis.eval(&self.x_meas, &mut self.phi);
+                DVectorView::from_slice(&self.x_meas, n)
+            }
+            None => {
+                self.phi.copy_from_slice(&self.phi_true);
+                x
+            }
+        };
+        let phi = DVectorView::from_slice(&self.phi, m);
+
+        // s = Bᵀ P e, and the law's error signal g (the bracket of eq. 9 times B).
+        for (e, (xm, x)) in self.e.iter_mut().zip(xm.iter().zip(x.iter())) {
+            *e = xm - x;
+        }
+        let e = DVectorView::from_slice(&self.e, n);
+        let mut s = DVectorViewMut::from_slice(&mut self.s, p);
+        s.gemv_tr(1.0, &self.pb, &e, 0.0);
+        let mut g = DVectorViewMut::from_slice(&mut self.g, p);
+        g.copy_from(&s);
+        if let Law::Ocm { nu } = self.law {
+            // g = Bᵀ P e - ν (Φᵀ Θ Bᵀ P Am⁻¹ B)ᵀ = s - ν Wᵀ Θᵀ Φ
+            let mut theta_phi = DVectorViewMut::from_slice(&mut self.theta_phi, p);
+            theta_phi.gemv_tr(1.0, &theta, &phi, 0.0);
+            g.gemv_tr(-nu, &self.w, &theta_phi, 1.0);
+        }
+
+        // Θ̇ = -Γn (Φ gᵀ + c Θ), Γn the (possibly normalized) gain, c the leakage.
+        let mut gphi = DVectorViewMut::from_slice(&mut self.gphi, m);
+        gphi.gemv(1.0, &gamma, &phi, 0.0);
+        let scale = Self::normalizer(self.normalization_r, &self.phi);
+        let gphi = DVectorView::from_slice(&self.gphi, m);
+        let g = DVectorView::from_slice(&self.g, p);
+        let mut dtheta = DMatrixViewMut::from_slice(dtheta, m, p);
+        dtheta.ger(-scale, &gphi, &g, 0.0);
+        let leakage = match self.law {
+            Law::SigmaMod { sigma } => sigma,
+            Law::EMod { mu } => mu * DVectorView::from_slice(&self.s, p).norm(),
+            _ => 0.0,
+        };
+        if leakage != 0.0 {
+            dtheta.gemm(-scale * leakage, &gamma, &theta, 1.0);
+        }
+
+        // Γ̇ = β Γ - η Γ Φ Φᵀ Γ / (1 + Φᵀ R Φ); projection (eq. 38) acts on the step.
+        let mut dgamma = DMatrixViewMut::from_slice(dgamma, m, m);
+        match self.update {
+            GainUpdate::Covariance {
+                beta,
+                eta,
+                normalized_r,
+            } => {
+                let norm = Self::normalizer(normalized_r, &self.phi);
+                let rate = self.gamma_rate;
+                dgamma.copy_from(&gamma);
+                dgamma *= rate * beta;
+                // Γ Φ Φᵀ Γ = (Γ Φ)(Γ Φ)ᵀ since Γ is symmetric.
+                dgamma.ger(-rate * eta * norm, &gphi, &gphi, 1.0);
+            }
+            _ => dgamma.fill(0.0),
+        }
+    }
+}
