@@ -14,7 +14,7 @@ pub mod verdict;
 use theorem::Theorem;
 use verdict::{Stability, Verdict};
 
-use crate::sim::{Flight, Flown, Observer, Sample, SimConfig, Stop, fly};
+use crate::sim::{Flight, Flown, Observer, Sample, SimConfig, Stop, fly, kernel};
 
 /// How a run ended, as stored in the result tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -194,6 +194,55 @@ impl RunMetrics {
             _ => return None,
         })
     }
+}
+
+/// Flies `flights` in the batched kernel, blocks of compatible flights in lockstep (flights the
+/// kernel does not fly go to the scalar simulator), and returns their metrics in order.
+pub fn measure_all(flights: &[Flight], config: &SimConfig) -> Vec<RunMetrics> {
+    measure_all_on(kernel::Isa::detect(), flights, config)
+}
+
+/// [`measure_all`] on a given instruction set (this machine's or narrower).
+pub fn measure_all_on(isa: kernel::Isa, flights: &[Flight], config: &SimConfig) -> Vec<RunMetrics> {
+    // Flights that can share a block, in order: each group a list of indices.
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut alone = Vec::new();
+    for (i, f) in flights.iter().enumerate() {
+        if !kernel::supported(f) {
+            alone.push(i);
+            continue;
+        }
+        match groups
+            .iter_mut()
+            .find(|g| kernel::compatible(&flights[g[0]], f))
+        {
+            Some(g) => g.push(i),
+            None => groups.push(vec![i]),
+        }
+    }
+    let mut out: Vec<Option<RunMetrics>> = vec![None; flights.len()];
+    for i in alone {
+        out[i] = Some(measure(&flights[i], config, &mut ()));
+    }
+    for group in &groups {
+        for block in group.chunks(isa.width()) {
+            let mut lanes: Vec<kernel::Lane<'_, Recorder>> = block
+                .iter()
+                .map(|&i| kernel::Lane {
+                    flight: &flights[i],
+                    observer: Recorder::new(&flights[i], config),
+                    flown: Flown::default(),
+                })
+                .collect();
+            kernel::fly_block(isa, &mut lanes, config);
+            for (&i, l) in block.iter().zip(lanes) {
+                out[i] = Some(l.observer.finish(&l.flown));
+            }
+        }
+    }
+    out.into_iter()
+        .map(|m| m.expect("every flight flown"))
+        .collect()
 }
 
 /// Flies `flight` and returns its metrics; `also` sees every sample too (a trace, or `()`).

@@ -28,14 +28,19 @@ use super::{DelayLine, Flight, Flown, Observer, Sample, SimConfig, Stepper, Stop
 use crate::law::Controller;
 
 /// The twin's distance when injected, relative to the flight's size (see [`flight_scale`]).
-const TWIN_DISTANCE: f64 = 1e-6;
+pub(crate) const TWIN_DISTANCE: f64 = 1e-6;
 /// The twin is rescaled to its injection distance when its distance leaves this band (as
 /// multiples of it).
-const TWIN_BAND: (f64, f64) = (1e-6, 1e3);
+pub(crate) const TWIN_BAND: (f64, f64) = (1e-6, 1e3);
 
 /// Sub-steps are taken when dt |λ| of the stiffest mode exceeds this fraction of the
 /// integrator's stability limit on the negative real axis.
-const STIFFNESS_SAFETY: f64 = 0.9;
+pub(crate) const STIFFNESS_SAFETY: f64 = 0.9;
+
+/// How far the twin's x is moved at injection.
+pub(crate) fn twin_size(flight: &Flight) -> f64 {
+    TWIN_DISTANCE * flight_scale(flight)
+}
 
 /// The size of a flight's states: the largest of ‖x0‖, ‖xm0‖ and the command's peak, at least
 /// 0.01. The twin's distance is a millionth of it.
@@ -296,7 +301,7 @@ impl<'a> Run<'a> {
             config,
             twin: primary.clone(),
             primary,
-            twin_size: TWIN_DISTANCE * flight_scale(flight),
+            twin_size: twin_size(flight),
             twin_injected_at: 1.0,
             twin_now: 1.0,
             twin_log_scale: 0.0,

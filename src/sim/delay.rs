@@ -23,8 +23,9 @@ pub struct DelayLine {
 const SNAP: f64 = 1e-9;
 
 impl DelayLine {
-    /// A delay line for `td_s` ≥ 0 seconds at step `dt_s` > 0 on `width` channels.
-    pub fn new(td_s: f64, dt_s: f64, width: usize) -> Self {
+    /// A delay of `td_s` ≥ 0 seconds at step `dt_s` > 0 as whole samples and the fraction
+    /// of one beyond them, in [0, 1).
+    pub fn split(td_s: f64, dt_s: f64) -> (usize, f64) {
         assert!(td_s >= 0.0 && dt_s > 0.0, "validated by the caller");
         let samples = td_s / dt_s;
         let nearest = samples.round();
@@ -34,10 +35,16 @@ impl DelayLine {
             samples
         };
         let whole = samples.floor() as usize;
+        (whole, samples - whole as f64)
+    }
+
+    /// A delay line for `td_s` ≥ 0 seconds at step `dt_s` > 0 on `width` channels.
+    pub fn new(td_s: f64, dt_s: f64, width: usize) -> Self {
+        let (whole, frac) = Self::split(td_s, dt_s);
         DelayLine {
             width,
             whole,
-            frac: samples - whole as f64,
+            frac,
             // Grows one sample a step up to `whole + 2`: a delay longer than the run never
             // allocates more than the run has steps.
             history: VecDeque::new(),

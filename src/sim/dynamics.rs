@@ -12,7 +12,7 @@ use crate::model::Basis;
 
 /// Offsets of x, xm, Θ and Γ in the flat state vector.
 #[derive(Clone, Copy, Debug)]
-pub(super) struct Layout {
+pub(crate) struct Layout {
     pub n: usize,
     pub m: usize,
     pub p: usize,
@@ -43,7 +43,7 @@ struct StiffnessConstants {
 
 /// The closed loop's right-hand side, with its held inputs and scratch space.
 #[derive(Clone, Debug)]
-pub(super) struct Dynamics {
+pub(crate) struct Dynamics {
     pub dims: Layout,
     a: DMatrix<f64>,
     b: DMatrix<f64>,
@@ -130,6 +130,11 @@ impl Dynamics {
             g: vec![0.0; p],
             gphi: vec![0.0; m],
         }
+    }
+
+    /// The bound on the plant's and the reference model's own |λ|.
+    pub fn plant_stiffness(&self) -> f64 {
+        self.stiffness.plant
     }
 
     /// 1 / (1 + r ΦᵀΦ) for R = r I.

@@ -11,6 +11,7 @@ mod command;
 mod delay;
 mod dynamics;
 mod integrator;
+pub mod kernel;
 
 pub use closed_loop::fly;
 pub use command::Command;
@@ -255,7 +256,7 @@ impl Flight {
     }
 
     /// Θ* in effect at time t.
-    fn theta_star_at(&self, t: f64) -> Option<&DMatrix<f64>> {
+    pub(crate) fn theta_star_at(&self, t: f64) -> Option<&DMatrix<f64>> {
         if t < self.uncertainty_onset_s {
             return None;
         }
@@ -349,4 +350,18 @@ pub struct Flown {
     pub substeps_max: u32,
     /// With [`Stop::IntegratorLimit`]: the step that would have been stable (s).
     pub dt_needed_s: Option<f64>,
+}
+
+impl Default for Flown {
+    /// A run that has not started: completed at t = 0, nothing met.
+    fn default() -> Self {
+        Flown {
+            stop: Stop::Completed,
+            t_end_s: 0.0,
+            resets: 0,
+            stiffness_max: 0.0,
+            substeps_max: 1,
+            dt_needed_s: None,
+        }
+    }
 }

@@ -194,8 +194,13 @@ proptest! {
                 let (x, y) = (a.get(name).unwrap(), b.get(name).unwrap());
                 prop_assert!(agree(x, y, 1e-6), "{}: {} vs {}", name, x, y);
             }
-            for (x, y) in a.theta_final.iter().chain(&a.gamma_final).zip(b.theta_final.iter().chain(&b.gamma_final)) {
-                prop_assert!(agree(*x, *y, 1e-6), "theta or gamma: {} vs {}", x, y);
+            // Matrices agree relative to their norm: an entry that is zero up to rounding
+            // (an off-diagonal of Γ) has no relative precision of its own.
+            for (u, v) in [(&a.theta_final, &b.theta_final), (&a.gamma_final, &b.gamma_final)] {
+                let norm = u.iter().map(|x| x * x).sum::<f64>().sqrt();
+                for (x, y) in u.iter().zip(v.iter()) {
+                    prop_assert!((x - y).abs() <= 1e-6 * norm + 1e-15, "theta or gamma: {} vs {}", x, y);
+                }
             }
         }
     }

@@ -3,6 +3,7 @@
 mod campaign;
 mod cli;
 mod gate;
+mod kernel;
 mod laws;
 mod support;
 mod table1;

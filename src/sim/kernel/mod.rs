@@ -1,0 +1,145 @@
+//! The batched kernel: blocks of closed loops flown in lockstep, one SIMD lane a run, with the
+//! same steps, twin and decisions as the readable scalar simulator ([`super::closed_loop`]),
+//! which stays as the oracle the kernel is tested against.
+//!
+//! The kernel flies single-input loops of the paper's size (3 states, with the state basis or
+//! the state and a bias); other sizes fly in the scalar simulator.
+
+mod block;
+mod lanes;
+
+pub use block::Lane;
+pub use lanes::{Lanes, Mask};
+
+use super::{Flight, Observer, SimConfig};
+use crate::law::GainUpdate;
+
+/// The instruction set the kernel runs on, picked at run time, and its block width.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// AVX-512 with FMA: blocks of 8 lanes.
+    Avx512,
+    /// AVX2 with FMA: blocks of 4 lanes.
+    Avx2,
+    /// Whatever the target has (on x86-64 without FMA, fused multiply-adds run in software):
+    /// blocks of 2 lanes.
+    Portable,
+}
+
+impl Isa {
+    /// The widest instruction set this machine has.
+    pub fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Isa::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Portable
+    }
+
+    /// Lanes of a block.
+    pub fn width(self) -> usize {
+        match self {
+            Isa::Avx512 => 8,
+            Isa::Avx2 => 4,
+            Isa::Portable => 2,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Avx512 => "avx512",
+            Isa::Avx2 => "avx2",
+            Isa::Portable => "portable",
+        }
+    }
+}
+
+/// Whether the kernel flies loops of this size.
+pub fn supported(flight: &Flight) -> bool {
+    let plant = &flight.model.plant;
+    plant.p() == 1 && plant.n() == 3 && (plant.m() == 3 || plant.m() == 4)
+}
+
+/// Whether two flights can share a block: the same plant (but for Θ*) and design, and the
+/// same kinds of law and gain adjustment; their parameters, delays, commands, noise and
+/// actuators may differ.
+pub fn compatible(a: &Flight, b: &Flight) -> bool {
+    let (pa, pb) = (&a.model.plant, &b.model.plant);
+    let kind = |f: &Flight| {
+        let g = &f.controller.gain;
+        (
+            std::mem::discriminant(&f.controller.law),
+            match g.update {
+                GainUpdate::Fixed => (false, false),
+                GainUpdate::Covariance { normalized_r, .. } => (true, normalized_r.is_some()),
+            },
+            g.normalization_r.is_some(),
+            g.projection_r0.is_some(),
+            g.reset.is_some(),
+        )
+    };
+    pa.a == pb.a
+        && pa.b == pb.b
+        && pa.basis == pb.basis
+        && pa.tracked == pb.tracked
+        && pa.rate == pb.rate
+        && a.model.design == b.model.design
+        && kind(a) == kind(b)
+}
+
+/// Flies the lanes (at most `isa.width()`, compatible, of a supported size) as one block,
+/// compiled for `isa` (which must be this machine's or narrower).
+pub fn fly_block<O: Observer>(isa: Isa, lanes: &mut [Lane<'_, O>], config: &SimConfig) {
+    assert!(
+        lanes.len() <= isa.width(),
+        "a block of at most {} lanes",
+        isa.width()
+    );
+    let bias = lanes[0].flight.model.plant.m() == 4;
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Isa::detect` found these features on this machine.
+        Isa::Avx512 => unsafe { fly_avx512(bias, lanes, config) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        Isa::Avx2 => unsafe { fly_avx2(bias, lanes, config) },
+        _ => fly_portable(bias, lanes, config),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+unsafe fn fly_avx512<O: Observer>(bias: bool, lanes: &mut [Lane<'_, O>], config: &SimConfig) {
+    if bias {
+        block::fly::<8, 3, 4, O>(lanes, config)
+    } else {
+        block::fly::<8, 3, 3, O>(lanes, config)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fly_avx2<O: Observer>(bias: bool, lanes: &mut [Lane<'_, O>], config: &SimConfig) {
+    if bias {
+        block::fly::<4, 3, 4, O>(lanes, config)
+    } else {
+        block::fly::<4, 3, 3, O>(lanes, config)
+    }
+}
+
+fn fly_portable<O: Observer>(bias: bool, lanes: &mut [Lane<'_, O>], config: &SimConfig) {
+    if bias {
+        block::fly::<2, 3, 4, O>(lanes, config)
+    } else {
+        block::fly::<2, 3, 3, O>(lanes, config)
+    }
+}
