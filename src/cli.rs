@@ -46,6 +46,32 @@ pub enum Command {
     Margin(MarginArgs),
     /// Reproduce a result of the paper.
     Reproduce(ReproduceArgs),
+    /// Time the simulator: run-steps per second of the batched kernel on all threads and on
+    /// one, and of the scalar reference, on one controller at one delay (40 s at 1 ms, RK4,
+    /// every metric of the runs table).
+    Bench(BenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Controller preset to fly.
+    #[arg(long, default_value = "ocm-cov", value_parser = clap::builder::PossibleValuesParser::new(PRESETS.map(|(n, _)| n)))]
+    pub controller: String,
+    /// Input time delay of every run (ms).
+    #[arg(long, default_value_t = 50.0, value_parser = non_negative, allow_negative_numbers = true)]
+    pub delay_ms: f64,
+    /// Runs flown by the kernel (the scalar reference flies a sixteenth, at least 8).
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub runs: u64,
+    /// Worker threads [default: all cores].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
+    pub threads: Option<u64>,
+    /// Timings taken of each; the best is reported.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=100))]
+    pub repeat: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]

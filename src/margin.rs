@@ -6,10 +6,9 @@
 //! td = ((arg L(jω) - π) mod 2π) / ω.
 
 use nalgebra::{Complex, DMatrix};
-use rayon::prelude::*;
 
 use crate::law::Law;
-use crate::metrics::{RunMetrics, measure};
+use crate::metrics::{RunMetrics, measure, measure_all};
 use crate::model::{Model, max_real_eigenvalue};
 use crate::sim::{Flight, SimConfig};
 
@@ -194,111 +193,190 @@ pub fn fly_at(flight: &Flight, config: &SimConfig, delay_s: f64) -> RunMetrics {
     measure(&f, config, &mut ())
 }
 
-/// Searches the delay margin of `flight` by simulation: delays 0, grid, 2 grid, ... up to the
-/// first whose run is not stable (bounded or a limit cycle; see [`crate::metrics::verdict`]), then
-/// bisection between it and the last bounded one down to the resolution. Assumes stability
-/// is lost once in the bracket; an unstable band narrower than the grid can be missed.
+/// Searches the delay margin of `flight` by simulation (see [`search_all`]).
 pub fn search(flight: &Flight, config: &SimConfig, search: &Search) -> SearchResult {
-    let mut trials = Vec::new();
-    let stable = |d: f64, trials: &mut Vec<(f64, RunMetrics)>| {
-        let m = fly_at(flight, config, d);
-        let ok = m.outcome.is_stable();
-        trials.push((d, m));
-        ok
-    };
-    let steps = (search.max_s / search.grid_s + 1e-9).floor() as usize;
-    let mut lo = None;
-    let mut hi = None;
-    for i in 0..=steps {
-        let d = i as f64 * search.grid_s;
-        if stable(d, &mut trials) {
-            lo = Some(d);
-        } else {
-            hi = Some(d);
+    search_all(std::slice::from_ref(flight), config, search)
+        .pop()
+        .expect("one flight, one search")
+}
+
+/// Searches the delay margins of `flights` by simulation, in rounds: each round flies the
+/// next trial of every search that is not done, all of them together in the batched kernel.
+///
+/// A search flies delay 0 and the last grid delay (multiples of the grid up to the maximum);
+/// between a stable and an unstable one (bounded or a limit cycle is stable, see
+/// [`crate::metrics::verdict`]) it bisects on the grid down to neighbouring grid delays, then
+/// on delays down to the resolution. It assumes stability is lost once in the range: an
+/// unstable band between stable delays can be missed.
+pub fn search_all(flights: &[Flight], config: &SimConfig, s: &Search) -> Vec<SearchResult> {
+    let mut searches: Vec<Searching> = flights.iter().map(|_| Searching::new(s)).collect();
+    loop {
+        let pending: Vec<(usize, Flight)> = searches
+            .iter()
+            .enumerate()
+            .filter_map(|(i, search)| {
+                search.next().map(|d| {
+                    let mut f = flights[i].clone();
+                    f.delay_s = d;
+                    (i, f)
+                })
+            })
+            .collect();
+        if pending.is_empty() {
             break;
         }
-    }
-    let Some(mut hi) = hi else {
-        return SearchResult {
-            margin_s: lo.unwrap_or(0.0),
-            grid_margin_s: lo.unwrap_or(0.0),
-            censored: true,
-            first_unstable_s: None,
-            trials,
-        };
-    };
-    let Some(mut lo) = lo else {
-        return SearchResult {
-            margin_s: 0.0,
-            grid_margin_s: 0.0,
-            censored: false,
-            first_unstable_s: Some(0.0),
-            trials,
-        };
-    };
-    let grid_margin_s = lo;
-    while hi - lo > search.resolution_s * (1.0 + 1e-9) {
-        let mid = 0.5 * (lo + hi);
-        if stable(mid, &mut trials) {
-            lo = mid;
-        } else {
-            hi = mid;
+        let trials: Vec<Flight> = pending.iter().map(|(_, f)| f.clone()).collect();
+        for ((i, f), m) in pending.into_iter().zip(measure_all(&trials, config)) {
+            searches[i].record(f.delay_s, m);
         }
     }
-    SearchResult {
-        margin_s: lo,
-        grid_margin_s,
-        censored: false,
-        first_unstable_s: Some(hi),
-        trials,
-    }
+    searches.into_iter().map(Searching::finish).collect()
 }
 
-/// Searches several flights in parallel.
-pub fn search_all(flights: &[Flight], config: &SimConfig, s: &Search) -> Vec<SearchResult> {
-    flights.par_iter().map(|f| search(f, config, s)).collect()
+/// Where a search stands.
+#[derive(Clone, Copy, Debug)]
+enum Stage {
+    /// Delay 0 is next.
+    Zero,
+    /// The last grid delay is next.
+    Top,
+    /// Grid index `lo` is stable, `hi` unstable.
+    Grid { lo: usize, hi: usize },
+    /// Delay `lo` is stable, `hi` unstable; `grid_margin_s` the stable grid delay.
+    Bisect {
+        lo: f64,
+        hi: f64,
+        grid_margin_s: f64,
+    },
+    /// Nothing is left to fly.
+    Done {
+        margin_s: f64,
+        grid_margin_s: f64,
+        censored: bool,
+        first_unstable_s: Option<f64>,
+    },
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+/// One margin search, a trial at a time: [`Searching::next`] says which delay to fly,
+/// [`Searching::record`] takes its metrics.
+struct Searching {
+    search: Search,
+    /// The grid delays are `i * grid` for i in 0..=last.
+    last: usize,
+    stage: Stage,
+    trials: Vec<(f64, RunMetrics)>,
+}
 
-    #[test]
-    fn first_order_lag_margin_is_exact() {
-        // ẋ = -x + u, u = -k x: L = k / (s + 1), crossover ω = sqrt(k² - 1),
-        // margin (π - atan ω) / ω.
-        let k = 3.0f64;
-        let m = linear_margin(
-            &DMatrix::from_element(1, 1, -1.0),
-            &DMatrix::from_element(1, 1, 1.0),
-            &DMatrix::from_element(1, 1, k),
-        )
-        .unwrap();
-        let w = (k * k - 1.0).sqrt();
-        let expected = (std::f64::consts::PI - w.atan()) / w;
-        assert!((m.delay_s.unwrap() - expected).abs() < 1e-9, "{m:?}");
-        assert!((m.crossover_rad_s.unwrap() - w).abs() < 1e-9);
+impl Searching {
+    fn new(search: &Search) -> Self {
+        Searching {
+            search: *search,
+            last: (search.max_s / search.grid_s + 1e-9).floor() as usize,
+            stage: Stage::Zero,
+            trials: Vec::new(),
+        }
     }
 
-    #[test]
-    fn low_gain_loop_has_no_margin_limit() {
-        let m = linear_margin(
-            &DMatrix::from_element(1, 1, -1.0),
-            &DMatrix::from_element(1, 1, 1.0),
-            &DMatrix::from_element(1, 1, 0.5),
-        )
-        .unwrap();
-        assert_eq!(m.delay_s, None);
+    fn grid(&self, i: usize) -> f64 {
+        i as f64 * self.search.grid_s
     }
 
-    #[test]
-    fn unstable_loop_has_zero_margin() {
-        let m = linear_margin(
-            &DMatrix::from_element(1, 1, 1.0),
-            &DMatrix::from_element(1, 1, 1.0),
-            &DMatrix::from_element(1, 1, 0.5),
-        )
-        .unwrap();
-        assert_eq!(m.delay_s, Some(0.0));
+    /// The delay to fly next, or `None` when the search is done.
+    fn next(&self) -> Option<f64> {
+        match self.stage {
+            Stage::Zero => Some(0.0),
+            Stage::Top => Some(self.grid(self.last)),
+            Stage::Grid { lo, hi } => Some(self.grid((lo + hi) / 2)),
+            Stage::Bisect { lo, hi, .. } => Some(0.5 * (lo + hi)),
+            Stage::Done { .. } => None,
+        }
+    }
+
+    /// The metrics of the delay [`Searching::next`] gave.
+    fn record(&mut self, delay_s: f64, metrics: RunMetrics) {
+        let stable = metrics.outcome.is_stable();
+        self.trials.push((delay_s, metrics));
+        self.stage = match self.stage {
+            Stage::Zero if !stable => Stage::Done {
+                margin_s: 0.0,
+                grid_margin_s: 0.0,
+                censored: false,
+                first_unstable_s: Some(0.0),
+            },
+            Stage::Zero if self.last == 0 => self.censored(0.0),
+            Stage::Zero => Stage::Top,
+            Stage::Top if stable => self.censored(delay_s),
+            Stage::Top => self.on_grid(0, self.last),
+            Stage::Grid { lo, hi } => {
+                let mid = (lo + hi) / 2;
+                if stable {
+                    self.on_grid(mid, hi)
+                } else {
+                    self.on_grid(lo, mid)
+                }
+            }
+            Stage::Bisect {
+                lo,
+                hi,
+                grid_margin_s,
+            } => {
+                let (lo, hi) = if stable { (delay_s, hi) } else { (lo, delay_s) };
+                self.bisecting(lo, hi, grid_margin_s)
+            }
+            done @ Stage::Done { .. } => done,
+        };
+    }
+
+    fn censored(&self, margin_s: f64) -> Stage {
+        Stage::Done {
+            margin_s,
+            grid_margin_s: margin_s,
+            censored: true,
+            first_unstable_s: None,
+        }
+    }
+
+    fn on_grid(&self, lo: usize, hi: usize) -> Stage {
+        if hi - lo > 1 {
+            Stage::Grid { lo, hi }
+        } else {
+            self.bisecting(self.grid(lo), self.grid(hi), self.grid(lo))
+        }
+    }
+
+    fn bisecting(&self, lo: f64, hi: f64, grid_margin_s: f64) -> Stage {
+        if hi - lo > self.search.resolution_s * (1.0 + 1e-9) {
+            Stage::Bisect {
+                lo,
+                hi,
+                grid_margin_s,
+            }
+        } else {
+            Stage::Done {
+                margin_s: lo,
+                grid_margin_s,
+                censored: false,
+                first_unstable_s: Some(hi),
+            }
+        }
+    }
+
+    fn finish(self) -> SearchResult {
+        let Stage::Done {
+            margin_s,
+            grid_margin_s,
+            censored,
+            first_unstable_s,
+        } = self.stage
+        else {
+            unreachable!("a search is finished when it is done");
+        };
+        SearchResult {
+            margin_s,
+            grid_margin_s,
+            censored,
+            first_unstable_s,
+            trials: self.trials,
+        }
     }
 }

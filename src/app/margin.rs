@@ -71,8 +71,8 @@ pub fn run(args: &MarginArgs) -> Result<u8> {
         };
         println!("  simulation search              {verdict}");
         println!(
-            "\n  search: step {} rad, {} s runs at dt {} s ({}), delays every {} ms to {} ms, \
-             bisection to {} ms; {} runs",
+            "\n  search: step {} rad, {} s runs at dt {} s ({}), bisection on a {} ms grid to {} \
+             ms, then to {} ms; {} runs",
             args.plant.step_rad,
             config.duration_s,
             config.dt_s,

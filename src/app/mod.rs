@@ -1,6 +1,7 @@
 //! The commands behind the CLI: each resolves its arguments into settings once, calls the
 //! library and prints. Errors carry their context up to `main`, which exits with 2.
 
+mod bench;
 mod columns;
 mod gate;
 mod margin;
@@ -34,6 +35,7 @@ pub fn run(cli: Cli) -> Result<u8> {
         Command::Simulate(args) => simulate::run(&args),
         Command::Margin(args) => margin::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
+        Command::Bench(args) => bench::run(&args),
     }
 }
 

@@ -76,7 +76,7 @@ pub fn run(args: &ReproduceArgs) -> Result<u8> {
     }
     println!(
         "\nSettings: gtm-pitch with the paper's theta*, a {} rad pitch-attitude step at t = 0 from \
-         rest,\n{} s runs at dt = {} s ({}), delays every {} ms up to {} ms then bisection to {} ms.\n\
+         rest,\n{} s runs at dt = {} s ({}), bisection on a {} ms grid up to {} ms then to {} ms.\n\
          A delay is stable when its run is bounded or holds a limit cycle: it did not diverge and \
          a small\nperturbation of it did not grow (README: how adaptmc decides a run is unstable).\n\
          Computed in {:.1} s.",

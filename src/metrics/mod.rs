@@ -8,11 +8,16 @@
 //! Every metric but the limit-cycle test (which keeps at most 8192 samples) is accumulated
 //! sample by sample in constant memory.
 
+mod lanes;
 mod theorem;
 pub mod verdict;
 
+use lanes::LaneRecorder;
+
 use theorem::Theorem;
 use verdict::{Stability, Verdict};
+
+use rayon::prelude::*;
 
 use crate::sim::{Flight, Flown, Observer, Sample, SimConfig, Stop, fly, kernel};
 
@@ -196,8 +201,9 @@ impl RunMetrics {
     }
 }
 
-/// Flies `flights` in the batched kernel, blocks of compatible flights in lockstep (flights the
-/// kernel does not fly go to the scalar simulator), and returns their metrics in order.
+/// Flies `flights` in the batched kernel, blocks of compatible flights in lockstep and the
+/// blocks in parallel (flights the kernel does not fly go to the scalar simulator), and
+/// returns their metrics in order.
 pub fn measure_all(flights: &[Flight], config: &SimConfig) -> Vec<RunMetrics> {
     measure_all_on(kernel::Isa::detect(), flights, config)
 }
@@ -220,24 +226,30 @@ pub fn measure_all_on(isa: kernel::Isa, flights: &[Flight], config: &SimConfig) 
             None => groups.push(vec![i]),
         }
     }
-    let mut out: Vec<Option<RunMetrics>> = vec![None; flights.len()];
-    for i in alone {
-        out[i] = Some(measure(&flights[i], config, &mut ()));
-    }
-    for group in &groups {
-        for block in group.chunks(isa.width()) {
-            let mut lanes: Vec<kernel::Lane<'_, Recorder>> = block
-                .iter()
-                .map(|&i| kernel::Lane {
-                    flight: &flights[i],
-                    observer: Recorder::new(&flights[i], config),
-                    flown: Flown::default(),
-                })
-                .collect();
-            kernel::fly_block(isa, &mut lanes, config);
-            for (&i, l) in block.iter().zip(lanes) {
-                out[i] = Some(l.observer.finish(&l.flown));
+    let blocks: Vec<&[usize]> = groups
+        .iter()
+        .flat_map(|g| g.chunks(isa.width()))
+        .chain(alone.chunks(1))
+        .collect();
+    let flown: Vec<Vec<RunMetrics>> = blocks
+        .par_iter()
+        .map(|block| {
+            let lanes: Vec<&Flight> = block.iter().map(|&i| &flights[i]).collect();
+            if !kernel::supported(lanes[0]) {
+                return vec![measure_scalar(lanes[0], config, &mut ())];
             }
+            let job = Measure {
+                flights: &lanes,
+                config,
+                observers: Vec::new(),
+            };
+            kernel::run(isa, lanes[0].model.plant.m() == 4, job)
+        })
+        .collect();
+    let mut out: Vec<Option<RunMetrics>> = vec![None; flights.len()];
+    for (block, metrics) in blocks.iter().zip(flown) {
+        for (&i, m) in block.iter().zip(metrics) {
+            out[i] = Some(m);
         }
     }
     out.into_iter()
@@ -245,8 +257,46 @@ pub fn measure_all_on(isa: kernel::Isa, flights: &[Flight], config: &SimConfig) 
         .collect()
 }
 
+/// A block's metrics, accumulated in its lanes, and observers of its first lanes' samples.
+struct Measure<'a, 'o> {
+    flights: &'a [&'a Flight],
+    config: &'a SimConfig,
+    observers: Vec<&'o mut dyn Observer>,
+}
+
+impl kernel::Job for Measure<'_, '_> {
+    type Output = Vec<RunMetrics>;
+
+    #[inline(always)]
+    fn fly<const W: usize, const M: usize>(self) -> Vec<RunMetrics> {
+        let mut recorder = LaneRecorder::<W, 3, M>::new(self.flights, self.config, self.observers);
+        let flown = kernel::fly(self.flights, self.config, &mut recorder);
+        recorder.finish(&flown)
+    }
+}
+
 /// Flies `flight` and returns its metrics; `also` sees every sample too (a trace, or `()`).
-pub fn measure(flight: &Flight, config: &SimConfig, also: &mut impl Observer) -> RunMetrics {
+/// Flights the batched kernel flies go to it (a block of one), the others to the scalar
+/// simulator, so that one run gives the same numbers as it does in a campaign.
+///
+/// Not generic, so that the kernel is compiled once, in this crate.
+pub fn measure(flight: &Flight, config: &SimConfig, also: &mut dyn Observer) -> RunMetrics {
+    if !kernel::supported(flight) {
+        return measure_scalar(flight, config, also);
+    }
+    let job = Measure {
+        flights: &[flight],
+        config,
+        observers: vec![also],
+    };
+    let bias = flight.model.plant.m() == 4;
+    let [metrics] = <[RunMetrics; 1]>::try_from(kernel::run(kernel::Isa::detect(), bias, job))
+        .expect("one flight, one result");
+    metrics
+}
+
+/// Flies `flight` in the readable scalar simulator, the kernel's oracle.
+pub fn measure_scalar(flight: &Flight, config: &SimConfig, also: &mut dyn Observer) -> RunMetrics {
     let mut observers = (Recorder::new(flight, config), also);
     let flown = fly(flight, config, &mut observers);
     observers.0.finish(&flown)

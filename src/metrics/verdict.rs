@@ -97,7 +97,8 @@ pub struct Verdict {
     /// e_θ and e_q in the window, every `decimate`-th sample.
     samples: Vec<Kept>,
     decimate: usize,
-    seen: usize,
+    /// Samples to pass before the next one kept.
+    until_kept: usize,
     /// Periodic commands have a fundamental; their harmonics are forced, not limit cycles.
     command_hz: Option<f64>,
 }
@@ -116,7 +117,7 @@ impl Verdict {
             peaks: [f64::NEG_INFINITY; SEGMENTS],
             samples: Vec::new(),
             decimate: steps.div_ceil(MAX_SAMPLES).max(1),
-            seen: 0,
+            until_kept: 0,
             command_hz: command.fundamental_hz(),
         }
     }
@@ -127,16 +128,33 @@ impl Verdict {
             return;
         }
         let segment = ((t - self.window_start) / self.window_s * SEGMENTS as f64) as usize;
-        let peak = &mut self.peaks[segment.min(SEGMENTS - 1)];
+        self.raise_peak(segment.min(SEGMENTS - 1), twin_growth);
+        self.keep(t, tracked_error, rate_error);
+    }
+
+    /// Where the evaluation window starts (s), and its length (s).
+    pub(super) fn window_start(&self) -> f64 {
+        self.window_start
+    }
+
+    pub(super) fn window_s(&self) -> f64 {
+        self.window_s
+    }
+
+    /// A sample's log growth in segment `segment` of the window.
+    pub(super) fn raise_peak(&mut self, segment: usize, twin_growth: f64) {
+        let peak = &mut self.peaks[segment];
         *peak = peak.max(twin_growth);
-        if self.seen.is_multiple_of(self.decimate) {
-            self.samples.push(Kept {
-                t,
-                tracked: tracked_error,
-                rate: rate_error,
-            });
+    }
+
+    /// A sample in the window for the limit-cycle test: every `decimate`-th is kept.
+    #[inline(always)]
+    pub(super) fn keep(&mut self, t: f64, tracked: f64, rate: f64) {
+        if self.until_kept == 0 {
+            self.samples.push(Kept { t, tracked, rate });
+            self.until_kept = self.decimate;
         }
-        self.seen += 1;
+        self.until_kept -= 1;
     }
 
     /// The verdict on a run that ran its whole duration.

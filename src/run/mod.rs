@@ -13,8 +13,9 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use crate::campaign::{Campaign, Scenario};
-use crate::metrics::{RunMetrics, measure};
-use crate::sim::Observer;
+use crate::metrics::{RunMetrics, measure, measure_all_on};
+use crate::sim::kernel::Isa;
+use crate::sim::{Flight, Observer};
 use crate::summary::{Accumulator, ControllerSummary, PairComparison, compare_pairs};
 use crate::table::TableError;
 use crate::table::runs::{Row, RunsWriter};
@@ -87,16 +88,68 @@ pub fn fly_one(
 ) -> RunResult {
     let flight = campaign.flight(scenario, controller);
     let metrics = measure(&flight, &campaign.sim, also);
-    let failure = campaign.failure.evaluate(&metrics);
-    let delay_margin = campaign.delay_margin.as_ref().map(|search| {
-        let found = crate::margin::search(&flight, &campaign.sim, search);
-        (found.margin_s * 1e3, found.censored)
-    });
-    RunResult {
-        metrics,
-        failure,
-        delay_margin,
+    judge(campaign, std::slice::from_ref(&flight), vec![metrics])
+        .pop()
+        .expect("one run")
+}
+
+/// Flown runs' failure verdicts, and their delay margins (searched together) when the
+/// campaign asks for them.
+fn judge(campaign: &Campaign, flights: &[Flight], metrics: Vec<RunMetrics>) -> Vec<RunResult> {
+    let margins: Vec<Option<(f64, bool)>> = match &campaign.delay_margin {
+        Some(search) => crate::margin::search_all(flights, &campaign.sim, search)
+            .into_iter()
+            .map(|found| Some((found.margin_s * 1e3, found.censored)))
+            .collect(),
+        None => vec![None; flights.len()],
+    };
+    metrics
+        .into_iter()
+        .zip(margins)
+        .map(|(metrics, delay_margin)| RunResult {
+            failure: campaign.failure.evaluate(&metrics),
+            metrics,
+            delay_margin,
+        })
+        .collect()
+}
+
+/// Flies every controller on `scenarios`: each controller's flights in blocks of the kernel's
+/// width, the blocks in parallel. Results come in scenario-major order.
+fn fly_chunk(
+    campaign: &Campaign,
+    scenarios: &[Scenario],
+    progress: &progress::Progress,
+) -> Vec<RunResult> {
+    let isa = Isa::detect();
+    let width = isa.width();
+    let controllers = campaign.controllers.len();
+    let blocks: Vec<(usize, usize)> = (0..controllers)
+        .flat_map(|c| (0..scenarios.len()).step_by(width).map(move |b| (c, b)))
+        .collect();
+    let flown: Vec<Vec<RunResult>> = blocks
+        .par_iter()
+        .map(|&(c, first)| {
+            let end = (first + width).min(scenarios.len());
+            let flights: Vec<Flight> = scenarios[first..end]
+                .iter()
+                .map(|s| campaign.flight(s, c))
+                .collect();
+            let metrics = measure_all_on(isa, &flights, &campaign.sim);
+            let runs = judge(campaign, &flights, metrics);
+            progress.advance(runs.len() as u64);
+            runs
+        })
+        .collect();
+    let mut grid: Vec<Option<RunResult>> = vec![None; scenarios.len() * controllers];
+    for (&(c, first), runs) in blocks.iter().zip(flown) {
+        for (k, run) in runs.into_iter().enumerate() {
+            grid[(first + k) * controllers + c] = Some(run);
+        }
     }
+    grid.into_iter()
+        .map(|r| r.expect("every run flown"))
+        .collect()
 }
 
 /// Runs `campaign` into `options.out`.
@@ -151,15 +204,7 @@ pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunEr
                 .into_par_iter()
                 .map(|i| campaign.scenario(&sampler, i))
                 .collect();
-            let runs: Vec<RunResult> = (0..scenarios.len() * controllers)
-                .into_par_iter()
-                .map(|k| {
-                    let scenario = &scenarios[k / controllers];
-                    let result = fly_one(campaign, scenario, k % controllers, &mut ());
-                    progress.advance(1);
-                    result
-                })
-                .collect();
+            let runs = fly_chunk(campaign, &scenarios, &progress);
             let mut runs = runs.into_iter();
             scenarios
                 .into_iter()

@@ -302,7 +302,7 @@ impl Observer for () {
     fn observe(&mut self, _: &Sample<'_>) {}
 }
 
-impl<O: Observer> Observer for &mut O {
+impl<O: Observer + ?Sized> Observer for &mut O {
     fn observe(&mut self, sample: &Sample<'_>) {
         (**self).observe(sample);
     }

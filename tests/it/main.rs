@@ -5,6 +5,7 @@ mod cli;
 mod gate;
 mod kernel;
 mod laws;
+mod oracle;
 mod support;
 mod table1;
 mod verdict;

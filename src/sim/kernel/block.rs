@@ -14,8 +14,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use super::lanes::{Lanes, Mask};
+use super::watch::{Block, Watch};
 use crate::law::{GainUpdate, Law};
-use crate::sim::{Flight, Flown, Observer, Sample, SimConfig, Stop};
+use crate::sim::{Command, Flight, Flown, SimConfig, Stop};
 
 /// The state a loop integrates: x, xm, Θ (M, one input) and Γ (M × M, row-major).
 #[derive(Clone, Copy)]
@@ -139,21 +140,63 @@ struct Loop<const W: usize, const N: usize, const M: usize> {
     stiff_plant: Lanes<W>,
 }
 
-/// Each lane's command, evaluated at the lane's times.
-struct Commands<'a, const W: usize> {
-    flights: [Option<&'a Flight>; W],
+/// Each lane's command, evaluated at the lane's times: in lanes when every lane flies a step,
+/// lane by lane otherwise.
+enum Commands<'a, const W: usize> {
+    Steps {
+        amplitude: Lanes<W>,
+        start: Lanes<W>,
+    },
+    Any([Option<&'a Command>; W]),
 }
 
-impl<const W: usize> Commands<'_, W> {
-    #[inline(always)]
-    fn at(&self, t: Lanes<W>) -> Lanes<W> {
-        let mut r = [0.0; W];
-        for (i, f) in self.flights.iter().enumerate() {
-            if let Some(f) = f {
-                r[i] = f.command.value(t.0[i]);
+impl<'a, const W: usize> Commands<'a, W> {
+    fn new(flights: &[&'a Flight]) -> Self {
+        let mut amplitude = [0.0; W];
+        let mut start = [f64::INFINITY; W];
+        for (i, f) in flights.iter().enumerate() {
+            match f.command {
+                Command::Step {
+                    amplitude: a,
+                    start_s,
+                } => (amplitude[i], start[i]) = (a, start_s),
+                _ => {
+                    let mut any = [None; W];
+                    for (c, f) in any.iter_mut().zip(flights) {
+                        *c = Some(&f.command);
+                    }
+                    return Commands::Any(any);
+                }
             }
         }
-        Lanes(r)
+        Commands::Steps {
+            amplitude: Lanes(amplitude),
+            start: Lanes(start),
+        }
+    }
+
+    #[inline(always)]
+    fn at(&self, t: Lanes<W>) -> Lanes<W> {
+        match self {
+            Commands::Steps { amplitude, start } => {
+                Lanes::select(start.le(t), *amplitude, Lanes::splat(0.0))
+            }
+            Commands::Any(commands) => {
+                let mut r = [0.0; W];
+                for (i, c) in commands.iter().enumerate() {
+                    if let Some(c) = c {
+                        r[i] = c.value(t.0[i]);
+                    }
+                }
+                Lanes(r)
+            }
+        }
+    }
+
+    /// The command at a step's stages: its start, middle and end.
+    #[inline(always)]
+    fn stages(&self, t: Lanes<W>, h: Lanes<W>) -> [Lanes<W>; 3] {
+        [self.at(t), self.at(t + h * 0.5), self.at(t + h)]
     }
 }
 
@@ -261,6 +304,27 @@ impl<const W: usize, const N: usize, const M: usize> Loop<W, N, M> {
         d
     }
 
+    /// The twin's distance from the loop: sqrt(δxᵀ P δx + ‖δΘ‖² / γ0) (x alone without a law).
+    #[inline(always)]
+    fn twin_distance(&self, twin: &State<W, N, M>, primary: &State<W, N, M>) -> Lanes<W> {
+        let mut d2 = Lanes::splat(0.0);
+        for i in 0..N {
+            for j in 0..N {
+                d2 = ((twin.x[i] - primary.x[i]) * Lanes::splat(self.p[i][j]))
+                    .mul_add(twin.x[j] - primary.x[j], d2);
+            }
+        }
+        if !matches!(self.law, LawLanes::None) {
+            let mut t2 = Lanes::splat(0.0);
+            for j in 0..M {
+                let d = twin.theta[j] - primary.theta[j];
+                t2 = d.mul_add(d, t2);
+            }
+            d2 += t2 * self.gamma0.recip();
+        }
+        d2.max(Lanes::splat(0.0)).sqrt()
+    }
+
     /// ⟨Γ, Γ̇⟩ of the covariance update at `y`, per lane.
     #[inline(always)]
     fn gamma_update_direction(&self, y: &State<W, N, M>, held: &Held<W, N, M>) -> Lanes<W> {
@@ -331,29 +395,25 @@ impl<const W: usize, const N: usize, const M: usize> Loop<W, N, M> {
     }
 }
 
-/// One RK4 (or Euler) step of `h` per lane from time `t` per lane.
-#[allow(clippy::too_many_arguments)]
+/// One RK4 (or Euler) step of `h` per lane, the command at its stages given.
 #[inline(always)]
 fn integrate<const W: usize, const N: usize, const M: usize>(
     lp: &Loop<W, N, M>,
-    cmd: &Commands<W>,
+    r: &[Lanes<W>; 3],
     rk4: bool,
     y: &mut State<W, N, M>,
-    t: Lanes<W>,
     h: Lanes<W>,
     held: &Held<W, N, M>,
 ) {
-    let k1 = lp.derivative(y, cmd.at(t), held);
+    let k1 = lp.derivative(y, r[0], held);
     if !rk4 {
         *y = y.plus(h, &k1);
         return;
     }
     let half = h * 0.5;
-    let t_half = t + half;
-    let r_half = cmd.at(t_half);
-    let k2 = lp.derivative(&y.plus(half, &k1), r_half, held);
-    let k3 = lp.derivative(&y.plus(half, &k2), r_half, held);
-    let k4 = lp.derivative(&y.plus(h, &k3), cmd.at(t + h), held);
+    let k2 = lp.derivative(&y.plus(half, &k1), r[1], held);
+    let k3 = lp.derivative(&y.plus(half, &k2), r[1], held);
+    let k4 = lp.derivative(&y.plus(h, &k3), r[2], held);
     let sixth = h * (1.0 / 6.0);
     let two = Lanes::splat(2.0);
     let mut sum = k2;
@@ -366,24 +426,28 @@ fn integrate<const W: usize, const N: usize, const M: usize>(
     *y = out;
 }
 
-/// The input delay lines of a block: a ring of past controls, each lane read `whole` samples
-/// back and interpolated by `frac` towards the sample before, as [`crate::sim::DelayLine`].
+/// The input delay lines of a block: a ring of past controls (its length a power of two),
+/// each lane read `whole` samples back and interpolated by `frac` towards the sample before,
+/// as [`crate::sim::DelayLine`].
 #[derive(Clone)]
 struct Delays<const W: usize> {
     ring: Vec<Lanes<W>>,
     whole: [usize; W],
     frac: [f64; W],
+    /// Pushes after which a lane reads stored controls (before, it reads 0).
+    ready: [usize; W],
     pushes: usize,
 }
 
 impl<const W: usize> Delays<W> {
     #[inline(always)]
     fn new(whole: [usize; W], frac: [f64; W]) -> Self {
-        let len = whole.iter().max().copied().unwrap_or(0) + 2;
+        let len = (whole.iter().max().copied().unwrap_or(0) + 2).next_power_of_two();
         Delays {
             ring: vec![Lanes::splat(0.0); len],
             whole,
             frac,
+            ready: std::array::from_fn(|i| whole[i] + usize::from(frac[i] > 0.0) + 1),
             pushes: 0,
         }
     }
@@ -391,19 +455,22 @@ impl<const W: usize> Delays<W> {
     /// Stores this step's controls and returns the controls of `td` ago.
     #[inline(always)]
     fn push(&mut self, u: Lanes<W>) -> Lanes<W> {
-        let len = self.ring.len();
-        let newest = self.pushes % len;
+        let wrap = self.ring.len() - 1;
+        let newest = self.pushes & wrap;
         self.ring[newest] = u;
         self.pushes += 1;
         let mut out = [0.0; W];
         for (i, o) in out.iter_mut().enumerate() {
-            let (whole, frac) = (self.whole[i], self.frac[i]);
-            let back = |k: usize| self.ring[(newest + len - k) % len].0[i];
-            if frac > 0.0 && self.pushes >= whole + 2 {
-                *o = (1.0 - frac) * back(whole) + frac * back(whole + 1);
-            } else if frac == 0.0 && self.pushes > whole {
-                *o = back(whole);
+            if self.pushes < self.ready[i] {
+                continue;
             }
+            let (whole, frac) = (self.whole[i], self.frac[i]);
+            let back = |k: usize| self.ring[newest.wrapping_sub(k) & wrap].0[i];
+            *o = if frac > 0.0 {
+                (1.0 - frac) * back(whole) + frac * back(whole + 1)
+            } else {
+                back(whole)
+            };
         }
         Lanes(out)
     }
@@ -435,6 +502,73 @@ struct Copy_<const W: usize, const N: usize, const M: usize> {
     u_plant: Lanes<W>,
     phi: [Lanes<W>; M],
     x_meas: [Lanes<W>; N],
+}
+
+/// The twin's distance from the loop, per lane: at its injection, now, and the log of its
+/// rescalings since, with the size it is injected at.
+struct Track<const W: usize> {
+    size: Lanes<W>,
+    injected_at: Lanes<W>,
+    now: Lanes<W>,
+    log_scale: Lanes<W>,
+}
+
+impl<const W: usize> Track<W> {
+    /// Puts the twin of the lanes of `m` back at its injection distance from the loop.
+    #[inline(always)]
+    fn inject<const N: usize, const M: usize>(
+        &mut self,
+        lp: &Loop<W, N, M>,
+        m: Mask<W>,
+        twin: &mut Copy_<W, N, M>,
+        primary: &Copy_<W, N, M>,
+    ) {
+        twin.y.take_where(m, &primary.y);
+        twin.delays.take_where(m, &primary.delays);
+        twin.u_last = Lanes::select(m, primary.u_last, twin.u_last);
+        let along = self.size * Lanes::splat((N as f64).sqrt()).recip();
+        for x in twin.y.x.iter_mut() {
+            *x = Lanes::select(m, *x + along, *x);
+        }
+        self.log_scale = Lanes::select(m, Lanes::splat(0.0), self.log_scale);
+        let d = lp.twin_distance(&twin.y, &primary.y);
+        self.injected_at = Lanes::select(m, d, self.injected_at);
+        self.now = Lanes::select(m, d, self.now);
+    }
+
+    /// Measures the twin after a step (but where it was just restarted, `bad`), and rescales
+    /// it towards the loop where it drifted out of the band.
+    #[inline(always)]
+    fn follow<const N: usize, const M: usize>(
+        &mut self,
+        lp: &Loop<W, N, M>,
+        bad: Mask<W>,
+        active: Mask<W>,
+        twin: &mut Copy_<W, N, M>,
+        primary: &Copy_<W, N, M>,
+    ) {
+        let d = lp.twin_distance(&twin.y, &primary.y);
+        self.now = Lanes::select(bad, self.now, d);
+        let ratio = self.now * self.injected_at.recip();
+        let (lo, hi) = super::super::closed_loop::TWIN_BAND;
+        let far = ratio
+            .gt(Lanes::splat(hi))
+            .or(ratio
+                .le(Lanes::splat(lo))
+                .and(self.now.gt(Lanes::splat(0.0))))
+            .and(bad.negate())
+            .and(active);
+        if far.any() {
+            let scale = Lanes::select(far, ratio.recip(), Lanes::splat(1.0));
+            let mut y = twin.y;
+            y.for_each_with(&primary.y, |o, b| *o = scale.mul_add(*o - *b, *b));
+            twin.y = y;
+            twin.u_last = scale.mul_add(twin.u_last - primary.u_last, primary.u_last);
+            twin.delays.blend_from(&primary.delays, scale);
+            self.log_scale = self.log_scale - Lanes(scale.0.map(f64::ln));
+            self.now = Lanes::select(far, self.injected_at, self.now);
+        }
+    }
 }
 
 /// Per-lane limits of the actuator (infinite where a lane has none).
@@ -479,26 +613,20 @@ impl<const W: usize, const N: usize, const M: usize> Copy_<W, N, M> {
     }
 }
 
-/// The block's lanes: their flights, recorders and how they ended.
-pub struct Lane<'a, O> {
-    pub flight: &'a Flight,
-    pub observer: O,
-    pub flown: Flown,
-}
-
-/// Flies up to W flights of N states and M basis functions in lockstep; `lanes` hold each
-/// flight with the observer its samples go to. Every flight must share the model and the
-/// controller's law and gain kinds with the first ([`super::compatible`]).
+/// Flies up to W flights of N states and M basis functions in lockstep, showing `watch` the
+/// block at every sample, and returns how each lane's flight ended. Every flight must share
+/// the model and the controller's law and gain kinds with the first ([`super::compatible`]).
 #[inline(always)]
-pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
-    lanes: &mut [Lane<'_, O>],
+pub fn fly<const W: usize, const N: usize, const M: usize, Wt: Watch<W, N, M>>(
+    flights: &[&Flight],
     config: &SimConfig,
-) {
+    watch: &mut Wt,
+) -> [Flown; W] {
     assert!(
-        !lanes.is_empty() && lanes.len() <= W,
+        !flights.is_empty() && flights.len() <= W,
         "a block of 1 to W lanes"
     );
-    let first = lanes[0].flight;
+    let first = flights[0];
     let plant = &first.model.plant;
     let design = &first.model.design;
     let dt = config.dt_s;
@@ -507,8 +635,8 @@ pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
     let limit = config.integrator.stability_limit() * super::super::closed_loop::STIFFNESS_SAFETY;
     let per_lane = |f: &dyn Fn(&Flight) -> f64, pad: f64| {
         let mut out = [pad; W];
-        for (o, l) in out.iter_mut().zip(lanes.iter()) {
-            *o = f(l.flight);
+        for (o, flight) in out.iter_mut().zip(flights) {
+            *o = f(flight);
         }
         Lanes(out)
     };
@@ -594,18 +722,12 @@ pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
             .normalization_r
             .map(|_| per_lane(&|f| f.controller.gain.normalization_r.unwrap_or(0.0), 0.0)),
         gamma0: per_lane(&|f| f.controller.gain.gamma0, 1.0),
-        noisy: lanes.iter().any(|l| l.flight.noise.is_some()),
+        noisy: flights.iter().any(|f| f.noise.is_some()),
         stiff_w: design.bt_p_aminv_b[(0, 0)].abs(),
         stiff_bpb: (plant.b.transpose() * &design.pb)[(0, 0)].abs(),
         stiff_plant: stiffness_plant,
     };
-    let mut cmd_flights = [None; W];
-    for (c, l) in cmd_flights.iter_mut().zip(lanes.iter()) {
-        *c = Some(l.flight);
-    }
-    let cmd = Commands {
-        flights: cmd_flights,
-    };
+    let cmd = Commands::<W>::new(flights);
     let act = Actuators {
         position: per_lane(
             &|f| f.actuator.position_limit.unwrap_or(f64::INFINITY),
@@ -643,8 +765,8 @@ pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
         )
     });
     let (mut whole, mut frac) = ([0usize; W], [0.0; W]);
-    for (i, l) in lanes.iter().enumerate() {
-        (whole[i], frac[i]) = crate::sim::DelayLine::split(l.flight.delay_s, dt);
+    for (i, f) in flights.iter().enumerate() {
+        (whole[i], frac[i]) = crate::sim::DelayLine::split(f.delay_s, dt);
     }
     let mut primary = Copy_::<W, N, M> {
         y: State::zero(),
@@ -655,8 +777,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
         phi: [Lanes::splat(0.0); M],
         x_meas: [Lanes::splat(0.0); N],
     };
-    for (i, l) in lanes.iter().enumerate() {
-        let f = l.flight;
+    for (i, f) in flights.iter().enumerate() {
         for j in 0..N {
             primary.y.x[j].0[i] = f.x0[j];
             primary.y.xm[j].0[i] = f.xm0[j];
@@ -666,95 +787,74 @@ pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
         }
     }
     let mut twin = primary.clone();
-    let twin_size = per_lane(&|f| super::super::closed_loop::twin_size(f), 1.0);
-    let mut twin_injected_at = Lanes::splat(1.0);
-    let mut twin_now = Lanes::splat(1.0);
-    let mut twin_log_scale = Lanes::splat(0.0);
+    let mut track = Track {
+        size: per_lane(&|f| super::super::closed_loop::twin_size(f), 1.0),
+        injected_at: Lanes::splat(1.0),
+        now: Lanes::splat(1.0),
+        log_scale: Lanes::splat(0.0),
+    };
     let mut reset_armed = Mask::splat(true);
-    let mut rngs: Vec<Option<(Vec<f64>, ChaCha8Rng)>> = lanes
+    let mut rngs: Vec<Option<(Vec<f64>, ChaCha8Rng)>> = flights
         .iter()
-        .map(|l| {
-            l.flight
-                .noise
+        .map(|f| {
+            f.noise
                 .as_ref()
                 .map(|n| (n.std.clone(), ChaCha8Rng::seed_from_u64(n.seed)))
         })
         .collect();
+    // Each lane's plant changes (the uncertainty's onset, later changes): its epoch is
+    // looked at again when t reaches the next.
+    let plant_changes: Vec<Vec<f64>> = flights
+        .iter()
+        .map(|f| {
+            let mut at: Vec<f64> = std::iter::once(f.uncertainty_onset_s)
+                .chain(f.uncertainty_changes.iter().map(|c| c.at_s))
+                .collect();
+            at.sort_by(f64::total_cmp);
+            at
+        })
+        .collect();
+    let mut next_change = Lanes::splat(f64::NEG_INFINITY);
     let mut epochs: [Option<usize>; W] = [None; W];
     let mut theta_star = [Lanes::splat(0.0); M];
     let mut active = Mask([false; W]);
-    for a in active.0.iter_mut().take(lanes.len()) {
+    for a in active.0.iter_mut().take(flights.len()) {
         *a = true;
     }
-    for l in lanes.iter_mut() {
-        l.flown = Flown::default();
-    }
+    let mut flown: [Flown; W] = std::array::from_fn(|_| Flown::default());
+    let mut stiffness_max = Lanes::splat(0.0);
+    let mut substeps_max = Lanes::splat(1.0);
     let mut diverged = Mask::splat(false);
-    let twin_distance = |twin: &State<W, N, M>, primary: &State<W, N, M>| {
-        let mut d2 = Lanes::splat(0.0);
-        for i in 0..N {
-            for j in 0..N {
-                d2 = ((twin.x[i] - primary.x[i]) * Lanes::splat(lp.p[i][j]))
-                    .mul_add(twin.x[j] - primary.x[j], d2);
-            }
-        }
-        if !matches!(lp.law, LawLanes::None) {
-            let mut t2 = Lanes::splat(0.0);
-            for j in 0..M {
-                let d = twin.theta[j] - primary.theta[j];
-                t2 = d.mul_add(d, t2);
-            }
-            d2 += t2 * lp.gamma0.recip();
-        }
-        d2.max(Lanes::splat(0.0)).sqrt()
-    };
-    let inject = |m: Mask<W>,
-                  twin: &mut Copy_<W, N, M>,
-                  primary: &Copy_<W, N, M>,
-                  injected_at: &mut Lanes<W>,
-                  now: &mut Lanes<W>,
-                  log_scale: &mut Lanes<W>| {
-        twin.y.take_where(m, &primary.y);
-        twin.delays.take_where(m, &primary.delays);
-        twin.u_last = Lanes::select(m, primary.u_last, twin.u_last);
-        let along = twin_size * Lanes::splat((N as f64).sqrt()).recip();
-        for x in twin.y.x.iter_mut() {
-            *x = Lanes::select(m, *x + along, *x);
-        }
-        *log_scale = Lanes::select(m, Lanes::splat(0.0), *log_scale);
-        let d = twin_distance(&twin.y, &primary.y);
-        *injected_at = Lanes::select(m, d, *injected_at);
-        *now = Lanes::select(m, d, *now);
-    };
     let mut noise = [Lanes::splat(0.0); N];
+    let cap = f64::from(config.max_substeps);
     for k in 0..=steps {
         let t = k as f64 * dt;
         let tl = Lanes::splat(t);
         // A new plant: Θ* of the lane's epoch, and the twin injected afresh.
         let mut injected = Mask::splat(false);
-        for (i, l) in lanes.iter().enumerate() {
-            if !active.0[i] {
-                continue;
-            }
-            let now = l.flight.uncertainty_epoch(t);
-            if epochs[i] != Some(now) {
-                epochs[i] = Some(now);
-                injected.0[i] = true;
-                let ts = l.flight.theta_star_at(t);
-                for (j, v) in theta_star.iter_mut().enumerate() {
-                    v.0[i] = ts.map_or(0.0, |m| m[(j, 0)]);
+        if next_change.le(tl).and(active).any() {
+            for (i, f) in flights.iter().enumerate() {
+                if !active.0[i] || next_change.0[i] > t {
+                    continue;
                 }
+                let now = f.uncertainty_epoch(t);
+                if epochs[i] != Some(now) {
+                    epochs[i] = Some(now);
+                    injected.0[i] = true;
+                    let ts = f.theta_star_at(t);
+                    for (j, v) in theta_star.iter_mut().enumerate() {
+                        v.0[i] = ts.map_or(0.0, |m| m[(j, 0)]);
+                    }
+                }
+                next_change.0[i] = plant_changes[i]
+                    .iter()
+                    .copied()
+                    .find(|c| *c > t)
+                    .unwrap_or(f64::INFINITY);
             }
         }
         if injected.any() {
-            inject(
-                injected,
-                &mut twin,
-                &primary,
-                &mut twin_injected_at,
-                &mut twin_now,
-                &mut twin_log_scale,
-            );
+            track.inject(&lp, injected, &mut twin, &primary);
         }
         let r = cmd.at(tl);
         if lp.noisy {
@@ -770,107 +870,96 @@ pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
         primary.control(&lp, r, &noise, &act, dt);
         twin.control(&lp, r, &noise, &act, dt);
         let stiffness = lp.stiffness(&primary.y, &primary.x_meas);
-        let growth = (twin_now.max(Lanes::splat(f64::MIN_POSITIVE)) * twin_injected_at.recip())
-            .0
-            .map(f64::ln);
-        let gamma_scale = Loop::<W, N, M>::normalizer(lp.normalization_r, &primary.phi);
-        for (i, l) in lanes.iter_mut().enumerate() {
-            if !active.0[i] {
-                continue;
-            }
-            let x: [f64; N] = std::array::from_fn(|j| primary.y.x[j].0[i]);
-            let xm: [f64; N] = std::array::from_fn(|j| primary.y.xm[j].0[i]);
-            let theta: [f64; M] = std::array::from_fn(|j| primary.y.theta[j].0[i]);
-            let ts: [f64; M] = std::array::from_fn(|j| theta_star[j].0[i]);
-            let mut gamma = [0.0; 64];
-            for a in 0..M {
-                for b in 0..M {
-                    gamma[b * M + a] = primary.y.gamma[a][b].0[i];
-                }
-            }
-            l.observer.observe(&Sample {
-                t,
-                x: &x,
-                xm: &xm,
-                r: r.0[i],
-                u: &[primary.u.0[i]],
-                u_plant: &[primary.u_plant.0[i]],
-                theta: &theta,
-                gamma: &gamma[..M * M],
-                gamma_scale: gamma_scale.0[i],
-                theta_star: &ts,
-                twin_growth: growth[i] + twin_log_scale.0[i],
-                twin_injected: injected.0[i],
-                stiffness: stiffness.0[i],
-            });
-        }
+        watch.observe(&Block {
+            t,
+            active,
+            x: &primary.y.x,
+            xm: &primary.y.xm,
+            r,
+            u: primary.u,
+            u_plant: primary.u_plant,
+            theta: &primary.y.theta,
+            gamma: &primary.y.gamma,
+            gamma_scale: Loop::<W, N, M>::normalizer(lp.normalization_r, &primary.phi),
+            theta_star: &theta_star,
+            twin_ratio: track.now.max(Lanes::splat(f64::MIN_POSITIVE)) * track.injected_at.recip(),
+            twin_log_scale: track.log_scale,
+            twin_injected: injected,
+            stiffness,
+        });
         if k == steps {
-            for (i, l) in lanes.iter_mut().enumerate() {
+            for (i, f) in flown.iter_mut().enumerate() {
                 if active.0[i] {
-                    l.flown.t_end_s = t;
+                    f.t_end_s = t;
                 }
             }
-            return;
+            break;
         }
         // Diverged lanes were observed once more; they stop now.
-        for (i, l) in lanes.iter_mut().enumerate() {
-            if diverged.0[i] && active.0[i] {
-                active.0[i] = false;
-                l.flown.t_end_s = t;
-                l.flown.stop = Stop::Diverged;
+        if diverged.any() {
+            for (i, f) in flown.iter_mut().enumerate() {
+                if diverged.0[i] && active.0[i] {
+                    active.0[i] = false;
+                    f.t_end_s = t;
+                    f.stop = Stop::Diverged;
+                }
             }
-        }
-        if !active.any() {
-            return;
+            if !active.any() {
+                break;
+            }
         }
         // Sub-steps: each lane its own count; lanes past the cap stop.
-        let mut substeps = [1u32; W];
-        for (i, l) in lanes.iter_mut().enumerate() {
-            if !active.0[i] {
-                continue;
+        stiffness_max = Lanes::select(active, stiffness_max.max(stiffness), stiffness_max);
+        let n = (Lanes::splat(dt) * stiffness / Lanes::splat(limit))
+            .ceil()
+            .max(Lanes::splat(1.0));
+        let too_stiff = active.and(n.le(Lanes::splat(cap)).negate());
+        if too_stiff.any() {
+            for (i, f) in flown.iter_mut().enumerate() {
+                if too_stiff.0[i] {
+                    active.0[i] = false;
+                    f.stop = Stop::IntegratorLimit;
+                    f.t_end_s = t;
+                    f.dt_needed_s = Some(limit / stiffness.0[i]);
+                }
             }
-            let rho = stiffness.0[i];
-            l.flown.stiffness_max = l.flown.stiffness_max.max(rho);
-            let n = (dt * rho / limit).ceil().max(1.0);
-            if n > f64::from(config.max_substeps) || !n.is_finite() {
-                active.0[i] = false;
-                l.flown.stop = Stop::IntegratorLimit;
-                l.flown.t_end_s = t;
-                l.flown.dt_needed_s = Some(limit / rho);
-                continue;
+            if !active.any() {
+                break;
             }
-            substeps[i] = n as u32;
-            l.flown.substeps_max = l.flown.substeps_max.max(substeps[i]);
         }
-        if !active.any() {
-            return;
-        }
-        let most = substeps.iter().copied().max().unwrap_or(1);
-        let h = Lanes(std::array::from_fn(|i| dt / f64::from(substeps[i])));
-        let held_of = |c: &Copy_<W, N, M>| Held {
-            u_plant: c.u_plant,
+        let substeps = Lanes::select(active, n, Lanes::splat(1.0));
+        substeps_max = Lanes::select(active, substeps_max.max(substeps), substeps_max);
+        let most = substeps.0.iter().copied().fold(1.0, f64::max) as u32;
+        let h = Lanes::splat(dt) / substeps;
+        let held_p = Held {
+            u_plant: primary.u_plant,
             theta_star,
             noise,
             gamma_rate: Lanes::splat(1.0),
         };
-        let (held_p, held_t) = (held_of(&primary), held_of(&twin));
+        let held_t = Held {
+            u_plant: twin.u_plant,
+            ..held_p
+        };
+        let all_on = active.all();
         for s in 0..most {
-            let on = Mask(std::array::from_fn(|i| active.0[i] && s < substeps[i]));
+            let on = active.and(Lanes::splat(f64::from(s)).lt(substeps));
             let ts = tl + h * f64::from(s);
-            let before_p = primary.y;
-            let before_t = twin.y;
+            let rs = cmd.stages(ts, h);
+            let masked = !(all_on && most == 1);
+            let (before_p, before_t) = (primary.y, twin.y);
             match r0 {
                 None => {
-                    integrate(&lp, &cmd, rk4, &mut primary.y, ts, h, &held_p);
-                    integrate(&lp, &cmd, rk4, &mut twin.y, ts, h, &held_t);
+                    integrate(&lp, &rs, rk4, &mut primary.y, h, &held_p);
+                    integrate(&lp, &rs, rk4, &mut twin.y, h, &held_t);
                 }
                 Some(r0) => {
-                    let (rate, scale) = project(&lp, &cmd, rk4, &mut primary.y, ts, h, &held_p, r0);
+                    let (rate, scale) = project(&lp, &rs, rk4, &mut primary.y, h, &held_p, r0);
                     let held = Held {
                         gamma_rate: rate,
                         ..held_t
                     };
-                    integrate(&lp, &cmd, rk4, &mut twin.y, ts, h, &held);
+                    integrate(&lp, &rs, rk4, &mut twin.y, h, &held);
                     for row in twin.y.gamma.iter_mut() {
                         for g in row.iter_mut() {
                             *g = *g * scale;
@@ -879,9 +968,11 @@ pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
                 }
             }
             // Lanes done with their sub-steps, or stopped, keep their state.
-            let off = on.negate();
-            primary.y.take_where(off, &before_p);
-            twin.y.take_where(off, &before_t);
+            if masked {
+                let off = on.negate();
+                primary.y.take_where(off, &before_p);
+                twin.y.take_where(off, &before_t);
+            }
         }
         // Gain reset (eq. 40): the loop decides, its twin follows.
         if let Some((threshold, gamma_c)) = reset {
@@ -903,53 +994,28 @@ pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
                         }
                     }
                 }
-                for (i, l) in lanes.iter_mut().enumerate() {
-                    l.flown.resets += u32::from(fire.0[i]);
+                for (i, f) in flown.iter_mut().enumerate() {
+                    f.resets += u32::from(fire.0[i]);
                 }
             }
         }
         // Non-finite lanes stop.
-        let finite = primary.y.all_finite();
-        for (i, l) in lanes.iter_mut().enumerate() {
-            if active.0[i] && !finite.0[i] {
-                active.0[i] = false;
-                l.flown.stop = Stop::NonFinite;
-                l.flown.t_end_s = t + dt;
+        let broken = primary.y.all_finite().negate().and(active);
+        if broken.any() {
+            for (i, f) in flown.iter_mut().enumerate() {
+                if broken.0[i] {
+                    active.0[i] = false;
+                    f.stop = Stop::NonFinite;
+                    f.t_end_s = t + dt;
+                }
             }
         }
         // Keep the twin near: restart it where it went non-finite, rescale where it drifted.
         let twin_bad = twin.y.all_finite().negate().and(active);
         if twin_bad.any() {
-            inject(
-                twin_bad,
-                &mut twin,
-                &primary,
-                &mut twin_injected_at,
-                &mut twin_now,
-                &mut twin_log_scale,
-            );
+            track.inject(&lp, twin_bad, &mut twin, &primary);
         }
-        let d = twin_distance(&twin.y, &primary.y);
-        twin_now = Lanes::select(twin_bad, twin_now, d);
-        let ratio = twin_now * twin_injected_at.recip();
-        let (lo, hi) = super::super::closed_loop::TWIN_BAND;
-        let far = ratio
-            .gt(Lanes::splat(hi))
-            .or(ratio
-                .le(Lanes::splat(lo))
-                .and(twin_now.gt(Lanes::splat(0.0))))
-            .and(twin_bad.negate())
-            .and(active);
-        if far.any() {
-            let scale = Lanes::select(far, ratio.recip(), Lanes::splat(1.0));
-            let mut y = twin.y;
-            y.for_each_with(&primary.y, |o, b| *o = scale.mul_add(*o - *b, *b));
-            twin.y = y;
-            twin.u_last = scale.mul_add(twin.u_last - primary.u_last, primary.u_last);
-            twin.delays.blend_from(&primary.delays, scale);
-            twin_log_scale = twin_log_scale - Lanes(scale.0.map(f64::ln));
-            twin_now = Lanes::select(far, twin_injected_at, twin_now);
-        }
+        track.follow(&lp, twin_bad, active, &mut twin, &primary);
         // Divergence: observed once more at the next sample, then stopped.
         let mut x2 = Lanes::splat(0.0);
         for x in &primary.y.x {
@@ -960,6 +1026,11 @@ pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
             .gt(Lanes::splat(config.divergence_norm))
             .and(active);
     }
+    for (i, f) in flown.iter_mut().enumerate() {
+        f.stiffness_max = stiffness_max.0[i];
+        f.substeps_max = substeps_max.0[i] as u32;
+    }
+    flown
 }
 
 /// One sub-step under projection (eq. 38), lane by lane as
@@ -969,16 +1040,15 @@ pub fn fly<const W: usize, const N: usize, const M: usize, O: Observer>(
 #[inline(always)]
 fn project<const W: usize, const N: usize, const M: usize>(
     lp: &Loop<W, N, M>,
-    cmd: &Commands<W>,
+    r: &[Lanes<W>; 3],
     rk4: bool,
     y: &mut State<W, N, M>,
-    t: Lanes<W>,
     h: Lanes<W>,
     held: &Held<W, N, M>,
     r0: Lanes<W>,
 ) -> (Lanes<W>, Lanes<W>) {
     let before = *y;
-    integrate(lp, cmd, rk4, y, t, h, held);
+    integrate(lp, r, rk4, y, h, held);
     let (old2, new2, bound2) = (before.gamma_norm2(), y.gamma_norm2(), r0 * r0);
     let needs = new2.gt(bound2).and(new2.gt(old2));
     let one = Lanes::splat(1.0);
@@ -1009,7 +1079,7 @@ fn project<const W: usize, const N: usize, const M: usize>(
         gamma_rate: zero,
         ..*held
     };
-    integrate(lp, cmd, rk4, y, t, h, &held_still);
+    integrate(lp, r, rk4, y, h, &held_still);
     let d_held = lp.gamma_update_direction(y, held);
     let still_outward = zero.le(d_held);
     let turned = d_free.le(zero);
@@ -1026,7 +1096,7 @@ fn project<const W: usize, const N: usize, const M: usize>(
         gamma_rate: rate,
         ..*held
     };
-    integrate(lp, cmd, rk4, y, t, h, &held_at_rate);
+    integrate(lp, r, rk4, y, h, &held_at_rate);
     y.take_where(needs.negate(), &free);
     let norm2 = y.gamma_norm2();
     let scale = Lanes::select(needs.and(norm2.gt(bound2)), r0 * norm2.sqrt().recip(), one);

@@ -2,7 +2,7 @@
 //! over the lanes that the compiler turns into SIMD instructions when the calling function is
 //! compiled for them (see [`super::dispatch`]); multiply-adds are fused.
 
-use std::ops::{Add, AddAssign, Mul, Neg, Sub};
+use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
 
 /// W lanes of f64.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -64,6 +64,26 @@ impl<const W: usize> Lanes<W> {
     }
 
     #[inline(always)]
+    pub fn floor(self) -> Self {
+        Lanes(each!(W, |i| self.0[i].floor()))
+    }
+
+    #[inline(always)]
+    pub fn ceil(self) -> Self {
+        Lanes(each!(W, |i| self.0[i].ceil()))
+    }
+
+    #[inline(always)]
+    pub fn equals(self, o: Self) -> Mask<W> {
+        Mask(each!(W, |i| self.0[i] == o.0[i]))
+    }
+
+    #[inline(always)]
+    pub fn lt(self, o: Self) -> Mask<W> {
+        Mask(each!(W, |i| self.0[i] < o.0[i]))
+    }
+
+    #[inline(always)]
     pub fn gt(self, o: Self) -> Mask<W> {
         Mask(each!(W, |i| self.0[i] > o.0[i]))
     }
@@ -93,12 +113,12 @@ impl<const W: usize> Mask<W> {
 
     #[inline(always)]
     pub fn and(self, o: Self) -> Self {
-        Mask(each!(W, |i| self.0[i] && o.0[i]))
+        Mask(each!(W, |i| self.0[i] & o.0[i]))
     }
 
     #[inline(always)]
     pub fn or(self, o: Self) -> Self {
-        Mask(each!(W, |i| self.0[i] || o.0[i]))
+        Mask(each!(W, |i| self.0[i] | o.0[i]))
     }
 
     #[inline(always)]
@@ -108,7 +128,13 @@ impl<const W: usize> Mask<W> {
 
     #[inline(always)]
     pub fn any(self) -> bool {
-        self.0.iter().any(|b| *b)
+        // Without the early exit of `Iterator::any`, a reduction the compiler vectorizes.
+        self.0.iter().fold(false, |a, b| a | *b)
+    }
+
+    #[inline(always)]
+    pub fn all(self) -> bool {
+        self.0.iter().fold(true, |a, b| a & *b)
     }
 }
 
@@ -132,6 +158,14 @@ impl<const W: usize> Sub for Lanes<W> {
     #[inline(always)]
     fn sub(self, o: Self) -> Self {
         Lanes(each!(W, |i| self.0[i] - o.0[i]))
+    }
+}
+
+impl<const W: usize> Div for Lanes<W> {
+    type Output = Self;
+    #[inline(always)]
+    fn div(self, o: Self) -> Self {
+        Lanes(each!(W, |i| self.0[i] / o.0[i]))
     }
 }
 

@@ -7,11 +7,13 @@
 
 mod block;
 mod lanes;
+mod watch;
 
-pub use block::Lane;
+pub use block::fly;
 pub use lanes::{Lanes, Mask};
+pub use watch::{Block, Watch, send_samples};
 
-use super::{Flight, Observer, SimConfig};
+use super::Flight;
 use crate::law::GainUpdate;
 
 /// The instruction set the kernel runs on, picked at run time, and its block width.
@@ -96,50 +98,52 @@ pub fn compatible(a: &Flight, b: &Flight) -> bool {
         && kind(a) == kind(b)
 }
 
-/// Flies the lanes (at most `isa.width()`, compatible, of a supported size) as one block,
-/// compiled for `isa` (which must be this machine's or narrower).
-pub fn fly_block<O: Observer>(isa: Isa, lanes: &mut [Lane<'_, O>], config: &SimConfig) {
-    assert!(
-        lanes.len() <= isa.width(),
-        "a block of at most {} lanes",
-        isa.width()
-    );
-    let bias = lanes[0].flight.model.plant.m() == 4;
+/// Work for a block of the paper's size: flies it (with [`fly`]) for a block width W and M
+/// basis functions, in code compiled for the instruction set [`run`] picked.
+pub trait Job {
+    type Output;
+    /// Must be `#[inline(always)]`, so that its body is compiled for the instruction set.
+    fn fly<const W: usize, const M: usize>(self) -> Self::Output;
+}
+
+/// Runs `job` compiled for `isa` (which must be this machine's or narrower), with M = 4
+/// basis functions (the state and a bias) when `bias`, else 3.
+pub fn run<J: Job>(isa: Isa, bias: bool, job: J) -> J::Output {
     match isa {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Isa::detect` found these features on this machine.
-        Isa::Avx512 => unsafe { fly_avx512(bias, lanes, config) },
+        Isa::Avx512 => unsafe { run_avx512(bias, job) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        Isa::Avx2 => unsafe { fly_avx2(bias, lanes, config) },
-        _ => fly_portable(bias, lanes, config),
+        Isa::Avx2 => unsafe { run_avx2(bias, job) },
+        _ => run_portable(bias, job),
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
-unsafe fn fly_avx512<O: Observer>(bias: bool, lanes: &mut [Lane<'_, O>], config: &SimConfig) {
+unsafe fn run_avx512<J: Job>(bias: bool, job: J) -> J::Output {
     if bias {
-        block::fly::<8, 3, 4, O>(lanes, config)
+        job.fly::<8, 4>()
     } else {
-        block::fly::<8, 3, 3, O>(lanes, config)
+        job.fly::<8, 3>()
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn fly_avx2<O: Observer>(bias: bool, lanes: &mut [Lane<'_, O>], config: &SimConfig) {
+unsafe fn run_avx2<J: Job>(bias: bool, job: J) -> J::Output {
     if bias {
-        block::fly::<4, 3, 4, O>(lanes, config)
+        job.fly::<4, 4>()
     } else {
-        block::fly::<4, 3, 3, O>(lanes, config)
+        job.fly::<4, 3>()
     }
 }
 
-fn fly_portable<O: Observer>(bias: bool, lanes: &mut [Lane<'_, O>], config: &SimConfig) {
+fn run_portable<J: Job>(bias: bool, job: J) -> J::Output {
     if bias {
-        block::fly::<2, 3, 4, O>(lanes, config)
+        job.fly::<2, 4>()
     } else {
-        block::fly::<2, 3, 3, O>(lanes, config)
+        job.fly::<2, 3>()
     }
 }

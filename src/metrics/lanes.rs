@@ -1,0 +1,340 @@
+//! The [`Recorder`] of every lane of a kernel block at once: the same sums, peaks and
+//! filters in the same order of operations, kept in lanes and masked to the lanes that fly,
+//! then handed lane by lane to a scalar recorder to finish.
+
+use super::{HighPass, Recorder};
+use crate::sim::kernel::{Block, Lanes, Mask, Watch, send_samples};
+use crate::sim::{Flight, Flown, Observer, SimConfig};
+
+use super::RunMetrics;
+
+/// `new` in the lanes of `m`, `*old` elsewhere.
+#[inline(always)]
+fn keep<const W: usize>(old: &mut Lanes<W>, m: Mask<W>, new: Lanes<W>) {
+    *old = Lanes::select(m, new, *old);
+}
+
+/// [`HighPass`] in lanes: one filter, W signals.
+#[derive(Clone, Copy)]
+struct HighPassLanes<const W: usize> {
+    b: [f64; 3],
+    a: [f64; 2],
+    x: [Lanes<W>; 2],
+    y: [Lanes<W>; 2],
+    energy_in: Lanes<W>,
+    energy_out: Lanes<W>,
+}
+
+impl<const W: usize> HighPassLanes<W> {
+    fn new(f: &HighPass) -> Self {
+        let z = Lanes::splat(0.0);
+        HighPassLanes {
+            b: f.b,
+            a: f.a,
+            x: [z; 2],
+            y: [z; 2],
+            energy_in: z,
+            energy_out: z,
+        }
+    }
+
+    #[inline(always)]
+    fn push(&mut self, m: Mask<W>, x: Lanes<W>) {
+        let s = |c: f64| Lanes::splat(c);
+        let y = s(self.b[0]) * x + s(self.b[1]) * self.x[0] + s(self.b[2]) * self.x[1]
+            - s(self.a[0]) * self.y[0]
+            - s(self.a[1]) * self.y[1];
+        let x1 = self.x[0];
+        let y1 = self.y[0];
+        keep(&mut self.x[0], m, x);
+        keep(&mut self.x[1], m, x1);
+        keep(&mut self.y[0], m, y);
+        keep(&mut self.y[1], m, y1);
+        let new = self.energy_in + x * x;
+        keep(&mut self.energy_in, m, new);
+        let new = self.energy_out + y * y;
+        keep(&mut self.energy_out, m, new);
+    }
+
+    /// Lane `i`'s energies into the scalar filter `f`.
+    fn finish(&self, i: usize, f: &mut HighPass) {
+        f.energy_in = self.energy_in.0[i];
+        f.energy_out = self.energy_out.0[i];
+    }
+}
+
+/// The verdict's segment peaks in lanes. The twin's log growth ln(ratio) + log_scale is only
+/// taken where a lane's segment or rescaling changes: within one, the largest ratio has the
+/// largest log.
+struct PeakLanes<const W: usize> {
+    window_start: Lanes<W>,
+    window_s: Lanes<W>,
+    /// The segment being collected (-1 before the window) and its rescaling.
+    segment: Lanes<W>,
+    log_scale: Lanes<W>,
+    best_ratio: Lanes<W>,
+}
+
+/// Accumulates the metrics of a block's lanes sample by sample; [`LaneRecorder::finish`] gives
+/// each lane's [`RunMetrics`], equal to its scalar [`Recorder`]'s. Observers given (one for
+/// each of the first lanes) see their lane's samples too.
+pub struct LaneRecorder<'o, const W: usize, const N: usize, const M: usize> {
+    observers: Vec<&'o mut dyn Observer>,
+    /// One scalar recorder a lane: its settings going in, its totals coming out.
+    lanes: Vec<Recorder>,
+    tracked: usize,
+    rate: usize,
+    windows_from: [f64; 2],
+    last_t: Option<f64>,
+    last_theta_error2: Lanes<W>,
+    last_e2: Lanes<W>,
+    last_u: Lanes<W>,
+    ise: Lanes<W>,
+    e2: Lanes<W>,
+    max_abs_e: Lanes<W>,
+    max_abs_theta_error: Lanes<W>,
+    max_abs_q: Lanes<W>,
+    max_abs_u: Lanes<W>,
+    max_abs_du: Lanes<W>,
+    ultimate_bound: Lanes<W>,
+    max_xm_norm: Lanes<W>,
+    /// Per-component (min, max) of e in the fifth before last and the last fifth, and whether
+    /// any sample fell in each.
+    windows: [[(Lanes<W>, Lanes<W>); N]; 2],
+    windows_seen: [bool; 2],
+    hf_q: HighPassLanes<W>,
+    hf_u: HighPassLanes<W>,
+    peaks: PeakLanes<W>,
+    theta: [Lanes<W>; M],
+    theta_star: [Lanes<W>; M],
+    gamma: [[Lanes<W>; M]; M],
+    gamma_scale: Lanes<W>,
+}
+
+impl<'o, const W: usize, const N: usize, const M: usize> LaneRecorder<'o, W, N, M> {
+    /// A recorder for `flights` (at most W, compatible) flown with `config`, and observers
+    /// of the first lanes' samples.
+    pub fn new(
+        flights: &[&Flight],
+        config: &SimConfig,
+        observers: Vec<&'o mut dyn Observer>,
+    ) -> Self {
+        let lanes: Vec<Recorder> = flights.iter().map(|f| Recorder::new(f, config)).collect();
+        let first = &lanes[0];
+        let per_lane = |f: &dyn Fn(&Recorder) -> f64, pad: f64| {
+            let mut out = [pad; W];
+            for (o, r) in out.iter_mut().zip(&lanes) {
+                *o = f(r);
+            }
+            Lanes(out)
+        };
+        let z = Lanes::splat(0.0);
+        let fifth = config.duration_s / 5.0;
+        let empty = (Lanes::splat(f64::INFINITY), Lanes::splat(f64::NEG_INFINITY));
+        LaneRecorder {
+            observers,
+            tracked: first.tracked,
+            rate: first.rate,
+            windows_from: [3.0 * fifth, 4.0 * fifth],
+            last_t: None,
+            last_theta_error2: z,
+            last_e2: z,
+            last_u: z,
+            ise: z,
+            e2: z,
+            max_abs_e: z,
+            max_abs_theta_error: z,
+            max_abs_q: z,
+            max_abs_u: z,
+            max_abs_du: z,
+            ultimate_bound: z,
+            max_xm_norm: z,
+            windows: [[empty; N]; 2],
+            windows_seen: [false; 2],
+            hf_q: HighPassLanes::new(&first.hf_q),
+            hf_u: HighPassLanes::new(&first.hf_u),
+            peaks: PeakLanes {
+                window_start: per_lane(&|r| r.verdict.window_start(), f64::INFINITY),
+                window_s: per_lane(&|r| r.verdict.window_s(), 1.0),
+                segment: Lanes::splat(-1.0),
+                log_scale: z,
+                best_ratio: z,
+            },
+            theta: [z; M],
+            theta_star: [z; M],
+            gamma: [[z; M]; M],
+            gamma_scale: z,
+            lanes,
+        }
+    }
+
+    /// Lane `i`'s peak of the segment it was collecting, into its verdict.
+    fn close_segment(&mut self, i: usize) {
+        let p = &self.peaks;
+        if p.segment.0[i] >= 0.0 {
+            let growth = p.best_ratio.0[i].ln() + p.log_scale.0[i];
+            self.lanes[i]
+                .verdict
+                .raise_peak(p.segment.0[i] as usize, growth);
+        }
+    }
+
+    /// The metrics of each lane, given how its flight ended.
+    pub fn finish(mut self, flown: &[Flown]) -> Vec<RunMetrics> {
+        for i in 0..self.lanes.len() {
+            self.close_segment(i);
+        }
+        let mut out = Vec::with_capacity(self.lanes.len());
+        let lanes = std::mem::take(&mut self.lanes);
+        for (i, (mut r, flown)) in lanes.into_iter().zip(flown).enumerate() {
+            r.ise = self.ise.0[i];
+            r.e2 = self.e2.0[i];
+            r.max_abs_e = self.max_abs_e.0[i];
+            r.max_abs_theta_error = self.max_abs_theta_error.0[i];
+            r.max_abs_q = self.max_abs_q.0[i];
+            r.max_abs_u = self.max_abs_u.0[i];
+            r.max_abs_du = self.max_abs_du.0[i];
+            r.ultimate_bound = self.ultimate_bound.0[i];
+            r.max_xm_norm = self.max_xm_norm.0[i];
+            for (w, seen) in self.windows_seen.iter().enumerate() {
+                if *seen {
+                    r.windows[w] = self.windows[w]
+                        .iter()
+                        .map(|(lo, hi)| (lo.0[i], hi.0[i]))
+                        .collect();
+                }
+            }
+            self.hf_q.finish(i, &mut r.hf_q);
+            self.hf_u.finish(i, &mut r.hf_u);
+            r.theta = self.theta.iter().map(|v| v.0[i]).collect();
+            r.theta_star = self.theta_star.iter().map(|v| v.0[i]).collect();
+            // Column-major, as the scalar simulator's matrices are.
+            r.gamma_raw = (0..M * M).map(|k| self.gamma[k % M][k / M].0[i]).collect();
+            let scale = self.gamma_scale.0[i];
+            r.gamma = r.gamma_raw.iter().map(|g| g * scale).collect();
+            out.push(r.finish(flown));
+        }
+        out
+    }
+}
+
+impl<const W: usize, const N: usize, const M: usize> Watch<W, N, M> for LaneRecorder<'_, W, N, M> {
+    #[inline(always)]
+    fn observe(&mut self, b: &Block<'_, W, N, M>) {
+        let on = b.active;
+        let e: [Lanes<W>; N] = std::array::from_fn(|i| b.xm[i] - b.x[i]);
+        let mut e2 = e[0] * e[0];
+        for v in &e[1..] {
+            e2 += *v * *v;
+        }
+        let theta_error = e[self.tracked];
+        let theta_error2 = theta_error * theta_error;
+        if let Some(t_last) = self.last_t {
+            let h = b.t - t_last;
+            let half_h = Lanes::splat(0.5 * h);
+            let new = self.ise + half_h * (self.last_theta_error2 + theta_error2);
+            keep(&mut self.ise, on, new);
+            let new = self.e2 + half_h * (self.last_e2 + e2);
+            keep(&mut self.e2, on, new);
+            let du = (b.u - self.last_u).abs() / Lanes::splat(h);
+            let new = self.max_abs_du.max(du);
+            keep(&mut self.max_abs_du, on, new);
+        }
+        self.last_t = Some(b.t);
+        keep(&mut self.last_theta_error2, on, theta_error2);
+        keep(&mut self.last_e2, on, e2);
+        keep(&mut self.last_u, on, b.u);
+        let mut max_e = self.max_abs_e;
+        for v in &e {
+            max_e = max_e.max(v.abs());
+        }
+        keep(&mut self.max_abs_e, on, max_e);
+        let new = self.max_abs_theta_error.max(theta_error.abs());
+        keep(&mut self.max_abs_theta_error, on, new);
+        let q = b.x[self.rate];
+        let new = self.max_abs_q.max(q.abs());
+        keep(&mut self.max_abs_q, on, new);
+        let new = self.max_abs_u.max(b.u.abs());
+        keep(&mut self.max_abs_u, on, new);
+        let mut xm2 = b.xm[0] * b.xm[0];
+        for v in &b.xm[1..] {
+            xm2 += *v * *v;
+        }
+        let new = self.max_xm_norm.max(xm2.sqrt());
+        keep(&mut self.max_xm_norm, on, new);
+        self.hf_q.push(on, q);
+        self.hf_u.push(on, b.u);
+        self.observe_verdict(b, e[self.tracked], e[self.rate]);
+
+        let window = if b.t >= self.windows_from[1] {
+            Some(1)
+        } else if b.t >= self.windows_from[0] {
+            Some(0)
+        } else {
+            None
+        };
+        if let Some(w) = window {
+            self.windows_seen[w] = true;
+            for ((lo, hi), v) in self.windows[w].iter_mut().zip(&e) {
+                keep(lo, on, lo.min(*v));
+                keep(hi, on, hi.max(*v));
+            }
+            if w == 1 {
+                let new = self.ultimate_bound.max(e2.sqrt());
+                keep(&mut self.ultimate_bound, on, new);
+            }
+        }
+        for j in 0..M {
+            keep(&mut self.theta[j], on, b.theta[j]);
+            keep(&mut self.theta_star[j], on, b.theta_star[j]);
+            for k in 0..M {
+                keep(&mut self.gamma[j][k], on, b.gamma[j][k]);
+            }
+        }
+        keep(&mut self.gamma_scale, on, b.gamma_scale);
+        if !self.observers.is_empty() {
+            send_samples(b, &mut self.observers);
+        }
+    }
+}
+
+impl<const W: usize, const N: usize, const M: usize> LaneRecorder<'_, W, N, M> {
+    /// The verdict's part of a sample: segment peaks of the twin's growth and the errors kept
+    /// for the limit-cycle test, in the lanes past their window's start.
+    #[inline(always)]
+    fn observe_verdict(&mut self, b: &Block<'_, W, N, M>, tracked: Lanes<W>, rate: Lanes<W>) {
+        let t = Lanes::splat(b.t);
+        let p = &mut self.peaks;
+        let inside = b.active.and(p.window_start.le(t));
+        if !inside.any() {
+            return;
+        }
+        let segments = super::verdict::SEGMENTS as f64;
+        let segment = ((t - p.window_start) / p.window_s * Lanes::splat(segments))
+            .floor()
+            .min(Lanes::splat(segments - 1.0));
+        let same = segment
+            .equals(p.segment)
+            .and(b.twin_log_scale.equals(p.log_scale));
+        let grow = inside.and(same);
+        let new = p.best_ratio.max(b.twin_ratio);
+        keep(&mut p.best_ratio, grow, new);
+        let fresh = inside.and(same.negate());
+        if fresh.any() {
+            for i in 0..self.lanes.len() {
+                if fresh.0[i] {
+                    self.close_segment(i);
+                    let p = &mut self.peaks;
+                    p.segment.0[i] = segment.0[i];
+                    p.log_scale.0[i] = b.twin_log_scale.0[i];
+                    p.best_ratio.0[i] = b.twin_ratio.0[i];
+                }
+            }
+        }
+        for (i, r) in self.lanes.iter_mut().enumerate() {
+            if inside.0[i] {
+                r.verdict.keep(b.t, tracked.0[i], rate.0[i]);
+            }
+        }
+    }
+}
