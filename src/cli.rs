@@ -69,6 +69,10 @@ pub struct BenchArgs {
     /// Timings taken of each; the best is reported.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=100))]
     pub repeat: u64,
+    /// Instruction set of the kernel: avx512, avx2 or portable [default: the widest this
+    /// machine has].
+    #[arg(long)]
+    pub isa: Option<String>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,

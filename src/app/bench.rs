@@ -51,7 +51,10 @@ pub fn run(args: &BenchArgs) -> Result<u8> {
         Some(t) => t as usize,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let isa = Isa::detect();
+    let isa = match &args.isa {
+        Some(name) => Isa::available(name).map_err(|e| anyhow::anyhow!("--isa: {e}"))?,
+        None => Isa::detect(),
+    };
     let repeat = args.repeat as usize;
     let kernel = |flights: &[Flight]| {
         flights

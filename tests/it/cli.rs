@@ -266,3 +266,34 @@ fn a_gain_outside_the_projection_bound_is_refused() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("6928.2"));
 }
+
+#[test]
+fn bench_reports_run_steps_per_second_and_the_kernels_agreement() {
+    let b = adaptmc_json(&["bench", "--runs", "8", "--repeat", "1", "--json"]);
+    for key in [
+        "run_steps_per_s",
+        "run_steps_per_s_one_thread",
+        "run_steps_per_s_scalar",
+        "runs_per_s",
+    ] {
+        let v = b[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("missing {key} in {b}"));
+        assert!(v > 0.0 && v.is_finite(), "{key} = {v}");
+    }
+    assert!(
+        ["avx512", "avx2", "portable"].contains(&b["isa"].as_str().unwrap()),
+        "{b}"
+    );
+    assert_eq!(b["controller"], "ocm-cov");
+    assert_eq!(b["steps_per_run"], 40_000.0);
+    // The kernel and the scalar reference fly the same runs.
+    let agreement = b["largest_relative_difference_kernel_scalar"]
+        .as_f64()
+        .unwrap();
+    assert!(agreement < 1e-4, "{b}");
+    let bad = adaptmc(&["bench", "--isa", "sse9"]);
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("--isa") && err.contains("avx2"), "{err}");
+}

@@ -56,6 +56,31 @@ impl Isa {
         }
     }
 
+    /// Every instruction set, widest first.
+    pub const ALL: [Isa; 3] = [Isa::Avx512, Isa::Avx2, Isa::Portable];
+
+    /// The instruction set of that name, if this machine has it.
+    pub fn available(name: &str) -> Result<Isa, String> {
+        let widest = Isa::detect();
+        let names = || Isa::ALL.map(Isa::name).join(", ");
+        let isa = Isa::ALL
+            .into_iter()
+            .find(|i| i.name() == name)
+            .ok_or_else(|| {
+                format!(
+                    "unknown instruction set {name:?}; choose one of {}",
+                    names()
+                )
+            })?;
+        if isa.width() > widest.width() {
+            return Err(format!(
+                "this machine has no {name}; the widest it has is {}",
+                widest.name()
+            ));
+        }
+        Ok(isa)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Isa::Avx512 => "avx512",
