@@ -53,7 +53,7 @@ pub fn run(args: &BenchArgs) -> Result<u8> {
     };
     let isa = match &args.isa {
         Some(name) => Isa::available(name).map_err(|e| anyhow::anyhow!("--isa: {e}"))?,
-        None => Isa::detect(),
+        None => Isa::preferred(),
     };
     let repeat = args.repeat as usize;
     let kernel = |flights: &[Flight]| {

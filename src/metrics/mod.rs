@@ -205,7 +205,7 @@ impl RunMetrics {
 /// blocks in parallel (flights the kernel does not fly go to the scalar simulator), and
 /// returns their metrics in order.
 pub fn measure_all(flights: &[Flight], config: &SimConfig) -> Vec<RunMetrics> {
-    measure_all_on(kernel::Isa::detect(), flights, config)
+    measure_all_on(kernel::Isa::preferred(), flights, config)
 }
 
 /// [`measure_all`] on a given instruction set (this machine's or narrower).
@@ -290,7 +290,7 @@ pub fn measure(flight: &Flight, config: &SimConfig, also: &mut dyn Observer) -> 
         observers: vec![also],
     };
     let bias = flight.model.plant.m() == 4;
-    let [metrics] = <[RunMetrics; 1]>::try_from(kernel::run(kernel::Isa::detect(), bias, job))
+    let [metrics] = <[RunMetrics; 1]>::try_from(kernel::run(kernel::Isa::preferred(), bias, job))
         .expect("one flight, one result");
     metrics
 }

@@ -121,7 +121,7 @@ fn fly_chunk(
     scenarios: &[Scenario],
     progress: &progress::Progress,
 ) -> Vec<RunResult> {
-    let isa = Isa::detect();
+    let isa = Isa::preferred();
     let width = isa.width();
     let controllers = campaign.controllers.len();
     let blocks: Vec<(usize, usize)> = (0..controllers)

@@ -279,7 +279,7 @@ fn every_block_width_and_thread_count_flies_the_same_runs_bit_for_bit() {
     let config = SimConfig::new(duration, 0.001, Integrator::Rk4).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(21);
     let flights: Vec<Flight> = (0..360).map(|i| scenario(&mut rng, i, duration)).collect();
-    let widest = Isa::detect();
+    let widest = Isa::widest();
     let reference = measure_all_on(widest, &flights, &config);
     let on_threads = |threads: usize, isa: Isa| {
         rayon::ThreadPoolBuilder::new()

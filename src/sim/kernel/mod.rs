@@ -30,7 +30,7 @@ pub enum Isa {
 
 impl Isa {
     /// The widest instruction set this machine has.
-    pub fn detect() -> Isa {
+    pub fn widest() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f")
@@ -47,6 +47,17 @@ impl Isa {
         Isa::Portable
     }
 
+    /// The instruction set the kernel flies on unless told otherwise: AVX2 where the machine
+    /// has it. AVX-512's blocks of 8 lanes hold twice the state, which no longer fits in the
+    /// registers, and run slower per lane than AVX2's 4 (README: Speed); every width flies the
+    /// same runs bit for bit.
+    pub fn preferred() -> Isa {
+        match Isa::widest() {
+            Isa::Avx512 => Isa::Avx2,
+            other => other,
+        }
+    }
+
     /// Lanes of a block.
     pub fn width(self) -> usize {
         match self {
@@ -61,7 +72,7 @@ impl Isa {
 
     /// The instruction set of that name, if this machine has it.
     pub fn available(name: &str) -> Result<Isa, String> {
-        let widest = Isa::detect();
+        let widest = Isa::widest();
         let names = || Isa::ALL.map(Isa::name).join(", ");
         let isa = Isa::ALL
             .into_iter()
@@ -136,7 +147,7 @@ pub trait Job {
 pub fn run<J: Job>(isa: Isa, bias: bool, job: J) -> J::Output {
     match isa {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `Isa::detect` found these features on this machine.
+        // SAFETY: `Isa::widest` found these features on this machine.
         Isa::Avx512 => unsafe { run_avx512(bias, job) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
