@@ -192,7 +192,10 @@ proptest! {
         if a.t_end_s == config.duration_s {
             for name in adaptmc::metrics::RunMetrics::NAMES {
                 let (x, y) = (a.get(name).unwrap(), b.get(name).unwrap());
-                prop_assert!(agree(x, y, 1e-6), "{}: {} vs {}", name, x, y);
+                // A growth rate near 0 /s has no relative precision: it is compared to 1e-8 /s
+                // as well, 200,000 times finer than the verdict's tolerance.
+                let slack = if name.starts_with("growth_rate") { 1e-8 } else { 0.0 };
+                prop_assert!(agree(x, y, 1e-6) || (x - y).abs() <= slack, "{}: {} vs {}", name, x, y);
             }
             // Matrices agree relative to their norm: an entry that is zero up to rounding
             // (an off-diagonal of Γ) has no relative precision of its own.
