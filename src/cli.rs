@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand};
 
-use crate::law::{GAIN_KINDS, Law, PRESETS};
+use crate::law::{GAIN_KINDS, PRESETS, law_names, law_params};
 use crate::sim::Integrator;
 
 /// Batch Monte Carlo robustness analysis of adaptive flight-control laws (MRAC and the optimal
@@ -180,7 +180,7 @@ pub struct ControllerArgs {
     #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(PRESETS.map(|(n, _)| n)))]
     pub controller: String,
     /// Replace the preset's adaptive law.
-    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(Law::NAMES))]
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(law_names()))]
     pub law: Option<String>,
     /// Replace the preset's gain adjustment (covariance: eq. 12; normalization: eqs. 41-42).
     #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(GAIN_KINDS))]
@@ -188,15 +188,8 @@ pub struct ControllerArgs {
     /// Initial adaptive gain: Γ(0) = GAMMA·I.
     #[arg(long, value_parser = finite, allow_negative_numbers = true)]
     pub gamma: Option<f64>,
-    /// Optimal control modification weighting ν (ocm law).
-    #[arg(long, value_parser = finite, allow_negative_numbers = true)]
-    pub nu: Option<f64>,
-    /// σ-modification leakage (sigma-mod law).
-    #[arg(long, value_parser = finite, allow_negative_numbers = true)]
-    pub sigma: Option<f64>,
-    /// e-modification leakage (e-mod law).
-    #[arg(long, value_parser = finite, allow_negative_numbers = true)]
-    pub mu: Option<f64>,
+    #[command(flatten)]
+    pub law_params: LawParams,
     /// Covariance update weight η (eq. 12).
     #[arg(long, value_parser = finite, allow_negative_numbers = true)]
     pub eta: Option<f64>,
@@ -217,6 +210,46 @@ pub struct ControllerArgs {
     /// Reset gain Γc = GAMMA_C·I (default Γ(0)).
     #[arg(long, value_parser = finite, allow_negative_numbers = true)]
     pub gamma_c: Option<f64>,
+}
+
+/// The laws' parameters as flags: a `--NAME` for every parameter of every law in
+/// [`crate::law::LAWS`], made from the laws' own parameter lists.
+#[derive(Debug, Clone, Default)]
+pub struct LawParams(pub Vec<(&'static str, f64)>);
+
+impl clap::FromArgMatches for LawParams {
+    fn from_arg_matches(matches: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        Ok(LawParams(
+            law_params()
+                .into_iter()
+                .filter_map(|(p, _)| matches.get_one::<f64>(p.name).map(|v| (p.name, *v)))
+                .collect(),
+        ))
+    }
+
+    fn update_from_arg_matches(&mut self, matches: &clap::ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(matches)?;
+        Ok(())
+    }
+}
+
+impl Args for LawParams {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        law_params().into_iter().fold(cmd, |cmd, (p, laws)| {
+            cmd.arg(
+                clap::Arg::new(p.name)
+                    .long(p.name.replace('_', "-"))
+                    .value_name(p.name.to_uppercase())
+                    .value_parser(finite)
+                    .allow_negative_numbers(true)
+                    .help(format!("{} ({} law)", p.help, laws.join(", "))),
+            )
+        })
+    }
+
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
+    }
 }
 
 /// The plant: the paper's aircraft with its uncertainty scaled.

@@ -125,9 +125,9 @@ pub fn nominal_margin(model: &Model) -> Result<LinearMargin, MarginError> {
 /// eq. 9 vanishes, so Θᵀ Φ → W⁻ᵀ Bᵀ P e / ν with W = Bᵀ P Am⁻¹ B, and the loop on x has the gain
 /// Kx - W⁻ᵀ Bᵀ P / ν. Its margin bounds the law's margin from below at large Γ.
 pub fn ocm_limit_margin(model: &Model, law: Law) -> Result<LinearMargin, MarginError> {
-    let nu = match law {
-        Law::Ocm { nu } if nu > 0.0 => nu,
-        other => return Err(MarginError::NotOcm(other.name().into())),
+    let nu = match law.ocm_nu() {
+        Some(nu) if nu > 0.0 => nu,
+        _ => return Err(MarginError::NotOcm(law.to_string())),
     };
     let d = &model.design;
     let w_inv_t = d

@@ -5,7 +5,7 @@
 //! being bounded (see [`crate::margin::search`]); the settings are fixed here, the same for
 //! every row, and printed with the table.
 
-use crate::law::{Law, PRESETS, preset};
+use crate::law::{PRESETS, preset};
 use crate::margin::{self, LinearMargin, Search, SearchResult};
 use crate::model::Model;
 use crate::sim::{Command, Flight, Integrator, SimConfig};
@@ -75,7 +75,7 @@ pub fn table1(settings: &Table1Settings) -> Vec<Row> {
             label,
             paper_ms,
             search,
-            analytic: (flight.controller.law == Law::None)
+            analytic: (!flight.controller.law.adapts())
                 .then(|| margin::nominal_margin(&model).ok())
                 .flatten(),
             ocm_limit: margin::ocm_limit_margin(&model, flight.controller.law).ok(),

@@ -5,7 +5,6 @@ use serde_json::{Value, json};
 
 use super::{EXIT_OK, flight, json_number};
 use crate::cli::MarginArgs;
-use crate::law::Law;
 use crate::margin::{self, LinearMargin, Search, SearchResult};
 
 /// Default run length of the search (s): the Table 1 settings.
@@ -21,12 +20,12 @@ pub fn run(args: &MarginArgs) -> Result<u8> {
     search.validate()?;
     let (flight, controller) = flight(&args.controller, &args.plant, 0.0)?;
     let model = &flight.model;
-    let analytic = match controller.law {
-        Law::None => Some(margin::nominal_margin(model)?),
-        _ => None,
+    let analytic = match controller.law.adapts() {
+        false => Some(margin::nominal_margin(model)?),
+        true => None,
     };
-    let limit = match controller.law {
-        Law::Ocm { nu } if nu > 0.0 => Some(margin::ocm_limit_margin(model, controller.law)?),
+    let limit = match controller.law.ocm_nu() {
+        Some(nu) if nu > 0.0 => Some(margin::ocm_limit_margin(model, controller.law)?),
         _ => None,
     };
     let found = (!args.no_search).then(|| margin::search(&flight, &config, &search));

@@ -65,10 +65,13 @@ impl ControllerArgs {
             preset: Some(self.controller.clone()),
             law: self.law.clone(),
             gamma: self.gamma,
-            nu: self.nu,
-            sigma: self.sigma,
-            mu: self.mu,
             gain,
+            params: self
+                .law_params
+                .0
+                .iter()
+                .map(|(name, v)| (name.to_string(), (*v).into()))
+                .collect(),
         };
         let controller = spec.resolve().map_err(flag_names)?;
         for warning in controller.validate(model).map_err(flag_names)? {
@@ -82,18 +85,19 @@ impl ControllerArgs {
 /// flags.
 fn flag_names(e: impl std::fmt::Display) -> anyhow::Error {
     let mut text = e.to_string();
-    for name in [
+    let mut names = vec![
         "reset_threshold",
         "projection_r0",
         "gamma_c",
         "norm_r",
         "gamma",
-        "sigma",
         "beta",
         "eta",
-        "nu",
-        "mu",
-    ] {
+    ];
+    names.extend(crate::law::law_params().into_iter().map(|(p, _)| p.name));
+    // The longest first, so that gamma_c is not taken for gamma.
+    names.sort_by_key(|n| std::cmp::Reverse(n.len()));
+    for name in names {
         if text.starts_with(name) {
             text = format!("--{}{}", name.replace('_', "-"), &text[name.len()..]);
             break;

@@ -11,15 +11,32 @@
 //! | `e-mod`     | -Γ (Φ eᵀ P B + μ ‖eᵀ P B‖ Θ)                   | e-modification |
 //! | `ocm`       | -Γ Φ [eᵀ P - ν Φᵀ Θ Bᵀ P Am⁻¹] B               | eq. 9, 11, 63  |
 //!
+//! Each law is a unit, written once in its own file against [`AdaptiveLaw`], and listed in
+//! [`LAWS`]; its parameters make the CLI's flags and the campaign files' keys.
+//!
 //! The gain Γ is set apart in [`Gain`]: fixed, covariance-adjusted (eq. 12) with optional
 //! projection (38), normalization of the update (39) and reset (40), or normalized (41, 42).
 
+mod adaptive;
+mod e_mod;
 mod gain;
+mod mrac;
+mod none;
+mod ocm;
 mod preset;
+mod sigma_mod;
 mod spec;
 
+pub use adaptive::{
+    AdaptiveLaw, GainSize, Law, LawDef, MAX_PARAMS, Param, Real, Rule, Scalar, Tracking,
+};
+pub use e_mod::EMod;
 pub use gain::{Gain, GainUpdate, Reset};
+pub use mrac::Mrac;
+pub use none::NoAdaptation;
+pub use ocm::Ocm;
 pub use preset::{PRESETS, preset};
+pub use sigma_mod::SigmaMod;
 pub use spec::{ControllerSpec, GAIN_KINDS, GainSpec};
 
 use crate::model::Model;
@@ -37,51 +54,31 @@ pub enum LawError {
     Invalid(String),
 }
 
-/// The adaptive law: how Θ moves.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Law {
-    /// No adaptation: Θ stays at Θ(0) = 0, the nominal controller alone.
-    None,
-    /// Standard model-reference adaptive control.
-    Mrac,
-    /// σ-modification with leakage σ ≥ 0.
-    SigmaMod { sigma: f64 },
-    /// e-modification with leakage μ ≥ 0.
-    EMod { mu: f64 },
-    /// Optimal control modification with weighting ν ≥ 0 (ν = 0 is MRAC).
-    Ocm { nu: f64 },
+/// Every law adaptmc knows, in the order `--help` lists them: the one list a new law joins.
+pub const LAWS: [&dyn LawDef; 5] = [&NoAdaptation, &Mrac, &SigmaMod, &EMod, &Ocm];
+
+/// The law of that name.
+pub fn law_named(name: &str) -> Option<&'static dyn LawDef> {
+    LAWS.into_iter().find(|l| l.name() == name)
 }
 
-impl Law {
-    /// The names the CLI and campaign files use.
-    pub const NAMES: [&'static str; 5] = ["none", "mrac", "sigma-mod", "e-mod", "ocm"];
+/// The laws' names.
+pub fn law_names() -> Vec<&'static str> {
+    LAWS.iter().map(|l| l.name()).collect()
+}
 
-    pub fn name(&self) -> &'static str {
-        match self {
-            Law::None => "none",
-            Law::Mrac => "mrac",
-            Law::SigmaMod { .. } => "sigma-mod",
-            Law::EMod { .. } => "e-mod",
-            Law::Ocm { .. } => "ocm",
+/// Every parameter name of every law, once, with the laws that have it.
+pub fn law_params() -> Vec<(&'static Param, Vec<&'static str>)> {
+    let mut out: Vec<(&'static Param, Vec<&'static str>)> = Vec::new();
+    for law in LAWS {
+        for p in law.params() {
+            match out.iter_mut().find(|(q, _)| q.name == p.name) {
+                Some((_, laws)) => laws.push(law.name()),
+                None => out.push((p, vec![law.name()])),
+            }
         }
     }
-
-    /// The weighting ν of the optimal control modification, 0 for the other laws.
-    pub fn nu(&self) -> f64 {
-        match self {
-            Law::Ocm { nu } => *nu,
-            _ => 0.0,
-        }
-    }
-
-    fn validate(&self) -> Result<(), LawError> {
-        match *self {
-            Law::SigmaMod { sigma } => non_negative("sigma", sigma),
-            Law::EMod { mu } => non_negative("mu", mu),
-            Law::Ocm { nu } => non_negative("nu", nu),
-            Law::None | Law::Mrac => Ok(()),
-        }
-    }
+    out
 }
 
 /// A complete adaptive controller: the law and its gain.
@@ -100,10 +97,8 @@ impl Controller {
         self.gain.validate_projection(model.plant.m())?;
         let design = &model.design;
         let mut warnings = Vec::new();
-        if let (GainUpdate::Covariance { eta, .. }, true) =
-            (self.gain.update, self.law != Law::None)
-        {
-            let nu = self.law.nu();
+        if let (GainUpdate::Covariance { eta, .. }, true) = (self.gain.update, self.law.adapts()) {
+            let nu = self.law.ocm_nu().unwrap_or(0.0);
             let bound = nu * design.lambda_min_c();
             if eta >= bound {
                 warnings.push(format!(
@@ -119,43 +114,24 @@ impl Controller {
 
     /// True when Θ never moves, so the loop is the nominal linear controller.
     pub fn is_adaptive(&self) -> bool {
-        self.law != Law::None
+        self.law.adapts()
     }
 }
 
 fn non_negative(name: &'static str, value: f64) -> Result<(), LawError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(LawError::Parameter {
-            name,
-            rule: "a finite number >= 0",
-            value,
-        })
-    }
+    Rule::NonNegative.check(name, value)
 }
 
 fn positive(name: &'static str, value: f64) -> Result<(), LawError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(LawError::Parameter {
-            name,
-            rule: "a finite number > 0",
-            value,
-        })
-    }
+    Rule::Positive.check(name, value)
 }
 
 impl std::fmt::Display for Controller {
     /// A one-line description: `ocm (nu 0.2), covariance gain (gamma 3000, eta 0.4, beta 0)`.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self.law {
-            Law::None => return f.write_str("none (no adaptation)"),
-            Law::Mrac => f.write_str("mrac")?,
-            Law::SigmaMod { sigma } => write!(f, "sigma-mod (sigma {sigma})")?,
-            Law::EMod { mu } => write!(f, "e-mod (mu {mu})")?,
-            Law::Ocm { nu } => write!(f, "ocm (nu {nu})")?,
+        write!(f, "{}", self.law)?;
+        if !self.law.adapts() {
+            return Ok(());
         }
         let g = &self.gain;
         write!(f, ", {} gain (gamma {}", g.kind(), g.gamma0)?;

@@ -1,7 +1,7 @@
 //! The paper's six configurations (Table 1) as named presets, with its parameters: Γ(0) = 3000 I,
 //! ν = 0.2, η = 0.4, β ∈ {0, 0.5}, R = 1000 I.
 
-use super::{Controller, Gain, Law};
+use super::{Controller, Gain, Law, Mrac, NoAdaptation, Ocm};
 
 /// Preset names with the Table 1 row each one is.
 pub const PRESETS: [(&str, &str); 6] = [
@@ -20,10 +20,10 @@ const R: f64 = 1000.0;
 
 /// The preset of that name, or `None` for an unknown name.
 pub fn preset(name: &str) -> Option<Controller> {
-    let ocm = Law::Ocm { nu: NU };
+    let ocm = Law::new(&Ocm, &[NU]);
     let (law, gain) = match name {
-        "none" => (Law::None, Gain::fixed(GAMMA)),
-        "mrac" => (Law::Mrac, Gain::fixed(GAMMA)),
+        "none" => (Law::new(&NoAdaptation, &[]), Gain::fixed(GAMMA)),
+        "mrac" => (Law::new(&Mrac, &[]), Gain::fixed(GAMMA)),
         "ocm" => (ocm, Gain::fixed(GAMMA)),
         "ocm-cov" => (ocm, Gain::covariance(GAMMA, 0.0, ETA)),
         "ocm-cov-beta0.5" => (ocm, Gain::covariance(GAMMA, 0.5, ETA)),
@@ -52,7 +52,7 @@ mod tests {
     fn theorem_condition_is_warned_about() {
         let model = Model::gtm_pitch(1.0);
         let c = Controller {
-            law: Law::Ocm { nu: 0.1 },
+            law: Law::new(&Ocm, &[0.1]),
             gain: Gain::covariance(GAMMA, 0.0, 0.4),
         };
         let warnings = c.validate(&model).unwrap();

@@ -2,32 +2,56 @@
 //! preset with some parameters changed. [`ControllerSpec::resolve`] turns it into a checked
 //! [`Controller`].
 
+use std::collections::BTreeMap;
+
 use serde::Deserialize;
 
-use super::{Controller, Gain, GainUpdate, Law, LawError, Reset, preset};
+use super::{
+    Controller, Gain, GainUpdate, Law, LawError, NoAdaptation, Reset, law_named, law_names,
+    law_params, preset,
+};
 
-/// The paper's values, used when a spec switches to a law or gain without giving them.
+/// The paper's values, used when a spec switches to a law or gain without giving them (a
+/// law's own defaults are in its parameter list).
 const DEFAULT_GAMMA: f64 = 3000.0;
-const DEFAULT_NU: f64 = 0.2;
 const DEFAULT_ETA: f64 = 0.4;
 const DEFAULT_R: f64 = 1000.0;
 
 /// A controller's law and parameters; every field is optional on top of `preset`.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct ControllerSpec {
     /// The controller's name in result tables (campaign files); defaults to the preset's.
     pub name: Option<String>,
     /// One of the preset names (`none, mrac, ocm, ocm-cov, ocm-cov-beta0.5, ocm-norm`).
     pub preset: Option<String>,
-    /// `none`, `mrac`, `sigma-mod`, `e-mod` or `ocm`.
+    /// One of [`super::LAWS`]: `none`, `mrac`, `sigma-mod`, `e-mod` or `ocm`.
     pub law: Option<String>,
     /// Γ(0) = gamma I.
     pub gamma: Option<f64>,
-    pub nu: Option<f64>,
-    pub sigma: Option<f64>,
-    pub mu: Option<f64>,
     pub gain: Option<GainSpec>,
+    /// The law's parameters by name (`nu = 0.2`), and any other key, which
+    /// [`ControllerSpec::resolve`] refuses.
+    #[serde(flatten)]
+    pub params: BTreeMap<String, ParamValue>,
+}
+
+/// A law parameter's value as written: a number, or something else (an error).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum ParamValue {
+    Number(f64),
+    #[serde(deserialize_with = "ignore")]
+    Other,
+}
+
+fn ignore<'de, D: serde::Deserializer<'de>>(d: D) -> Result<(), D::Error> {
+    serde::de::IgnoredAny::deserialize(d).map(|_| ())
+}
+
+impl From<f64> for ParamValue {
+    fn from(v: f64) -> Self {
+        ParamValue::Number(v)
+    }
 }
 
 /// The adaptive gain's adjustment.
@@ -63,7 +87,7 @@ impl ControllerSpec {
                 ))
             })?,
             (None, Some(_)) => Controller {
-                law: Law::None,
+                law: Law::new(&NoAdaptation, &[]),
                 gain: Gain::fixed(DEFAULT_GAMMA),
             },
             (None, None) => {
@@ -85,49 +109,54 @@ impl ControllerSpec {
     }
 
     fn resolve_law(&self, base: Law) -> Result<Law, LawError> {
-        let law = match self.law.as_deref() {
-            None => base,
-            Some(name) if name == base.name() => base,
-            Some("none") => Law::None,
-            Some("mrac") => Law::Mrac,
-            Some("ocm") => Law::Ocm {
-                nu: self.nu.unwrap_or(DEFAULT_NU),
-            },
-            Some("sigma-mod") => Law::SigmaMod {
-                sigma: self.sigma.ok_or_else(|| needs("sigma-mod", "sigma"))?,
-            },
-            Some("e-mod") => Law::EMod {
-                mu: self.mu.ok_or_else(|| needs("e-mod", "mu"))?,
-            },
-            Some(other) => {
+        let known = law_params();
+        for key in self.params.keys() {
+            if !known.iter().any(|(p, _)| p.name == key) {
+                let params: Vec<&str> = known.iter().map(|(p, _)| p.name).collect();
                 return Err(LawError::Invalid(format!(
-                    "unknown law '{other}': use one of {}",
-                    Law::NAMES.join(", ")
+                    "unknown key '{key}' in a controller: use name, preset, law, gamma, gain or \
+                     a law's parameter ({})",
+                    params.join(", ")
                 )));
             }
+        }
+        let def = match self.law.as_deref() {
+            None => base.def(),
+            Some(name) => law_named(name).ok_or_else(|| {
+                LawError::Invalid(format!(
+                    "unknown law '{name}': use one of {}",
+                    law_names().join(", ")
+                ))
+            })?,
         };
-        let applies = |name: &str, value: Option<f64>, law_name: &str| match value {
-            Some(_) if law.name() != law_name => Err(LawError::Invalid(format!(
-                "{name} applies to the {law_name} law, but this controller's law is {}",
-                law.name()
-            ))),
-            _ => Ok(()),
-        };
-        applies("nu", self.nu, "ocm")?;
-        applies("sigma", self.sigma, "sigma-mod")?;
-        applies("mu", self.mu, "e-mod")?;
-        Ok(match law {
-            Law::Ocm { nu } => Law::Ocm {
-                nu: self.nu.unwrap_or(nu),
-            },
-            Law::SigmaMod { sigma } => Law::SigmaMod {
-                sigma: self.sigma.unwrap_or(sigma),
-            },
-            Law::EMod { mu } => Law::EMod {
-                mu: self.mu.unwrap_or(mu),
-            },
-            other => other,
-        })
+        for (param, laws) in &known {
+            if self.params.contains_key(param.name) && !laws.contains(&def.name()) {
+                return Err(LawError::Invalid(format!(
+                    "{} applies to the {} law, but this controller's law is {}",
+                    param.name,
+                    laws.join(" or "),
+                    def.name()
+                )));
+            }
+        }
+        let same = def.name() == base.name();
+        let values = def
+            .params()
+            .iter()
+            .map(|p| match self.params.get(p.name) {
+                Some(ParamValue::Number(v)) => Ok(*v),
+                Some(ParamValue::Other) => Err(LawError::Invalid(format!(
+                    "{} must be a number, like {} = 0.5 ({} of the {} law)",
+                    p.name,
+                    p.name,
+                    p.help.to_lowercase(),
+                    def.name(),
+                ))),
+                None if same => Ok(base.param(p.name).expect("the same law")),
+                None => p.default.ok_or_else(|| needs(def.name(), p.name)),
+            })
+            .collect::<Result<Vec<f64>, LawError>>()?;
+        Ok(Law::new(def, &values))
     }
 }
 
@@ -223,7 +252,7 @@ mod tests {
     #[test]
     fn overrides_change_only_what_they_name() {
         let c = ControllerSpec {
-            nu: Some(0.5),
+            params: BTreeMap::from([("nu".into(), 0.5.into())]),
             gamma: Some(100.0),
             gain: Some(GainSpec {
                 eta: Some(0.1),
@@ -233,7 +262,7 @@ mod tests {
         }
         .resolve()
         .unwrap();
-        assert_eq!(c.law, Law::Ocm { nu: 0.5 });
+        assert_eq!(c.law, Law::new(&super::super::Ocm, &[0.5]));
         assert_eq!(c.gain, Gain::covariance(100.0, 0.0, 0.1));
     }
 
@@ -255,7 +284,7 @@ mod tests {
     #[test]
     fn parameters_of_another_law_are_errors() {
         let err = ControllerSpec {
-            nu: Some(0.2),
+            params: BTreeMap::from([("nu".into(), 0.2.into())]),
             ..spec("mrac")
         }
         .resolve()
@@ -292,5 +321,34 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(err.contains("unknown law 'lqr'"), "{err}");
+    }
+
+    #[test]
+    fn law_parameters_are_keys_from_the_laws_lists() {
+        let file = "preset = \"mrac\"\nlaw = \"sigma-mod\"\nsigma = 1\n";
+        let c = toml::from_str::<ControllerSpec>(file)
+            .unwrap()
+            .resolve()
+            .unwrap();
+        assert_eq!(c.law, Law::new(&super::super::SigmaMod, &[1.0]));
+        let error = |file: &str| {
+            toml::from_str::<ControllerSpec>(file)
+                .unwrap()
+                .resolve()
+                .unwrap_err()
+                .to_string()
+        };
+        let err = error("preset = \"mrac\"\nlaw = \"sigma-mod\"\n");
+        assert!(
+            err.contains("the sigma-mod law needs a value for sigma"),
+            "{err}"
+        );
+        let err = error("preset = \"ocm\"\nnu = \"high\"\n");
+        assert!(err.contains("nu must be a number"), "{err}");
+        let err = error("preset = \"ocm\"\ngama = 3\n");
+        assert!(
+            err.contains("unknown key 'gama'") && err.contains("sigma, mu, nu"),
+            "{err}"
+        );
     }
 }

@@ -19,6 +19,7 @@ use verdict::{Stability, Verdict};
 
 use rayon::prelude::*;
 
+use crate::law::AdaptiveLaw;
 use crate::sim::{Flight, Flown, Observer, Sample, SimConfig, Stop, fly, kernel};
 
 /// How a run ended, as stored in the result tables.
@@ -238,12 +239,11 @@ pub fn measure_all_on(isa: kernel::Isa, flights: &[Flight], config: &SimConfig) 
             if !kernel::supported(lanes[0]) {
                 return vec![measure_scalar(lanes[0], config, &mut ())];
             }
-            let job = Measure {
-                flights: &lanes,
-                config,
-                observers: Vec::new(),
-            };
-            kernel::run(isa, lanes[0].model.plant.m() == 4, job)
+            lanes[0]
+                .controller
+                .law
+                .def()
+                .measure_block(isa, &lanes, config, Vec::new())
         })
         .collect();
     let mut out: Vec<Option<RunMetrics>> = vec![None; flights.len()];
@@ -257,20 +257,40 @@ pub fn measure_all_on(isa: kernel::Isa, flights: &[Flight], config: &SimConfig) 
         .collect()
 }
 
+/// Flies a block of compatible flights of law `L` (at most the width of `isa`) in the batched
+/// kernel, compiled for `isa`, and returns their metrics; `observers` see the samples of the
+/// first lanes. [`crate::law::LawDef::measure_block`] calls it for each law, so that a law
+/// defined anywhere, a test included, flies in the kernel.
+pub fn measure_block<L: AdaptiveLaw>(
+    isa: kernel::Isa,
+    flights: &[&Flight],
+    config: &SimConfig,
+    observers: Vec<&mut dyn Observer>,
+) -> Vec<RunMetrics> {
+    let job = Measure::<L> {
+        flights,
+        config,
+        observers,
+        law: std::marker::PhantomData,
+    };
+    kernel::run(isa, flights[0].model.plant.m() == 4, job)
+}
+
 /// A block's metrics, accumulated in its lanes, and observers of its first lanes' samples.
-struct Measure<'a, 'o> {
+struct Measure<'a, 'o, L> {
     flights: &'a [&'a Flight],
     config: &'a SimConfig,
     observers: Vec<&'o mut dyn Observer>,
+    law: std::marker::PhantomData<L>,
 }
 
-impl kernel::Job for Measure<'_, '_> {
+impl<L: AdaptiveLaw> kernel::Job for Measure<'_, '_, L> {
     type Output = Vec<RunMetrics>;
 
     #[inline(always)]
     fn fly<const W: usize, const M: usize>(self) -> Vec<RunMetrics> {
         let mut recorder = LaneRecorder::<W, 3, M>::new(self.flights, self.config, self.observers);
-        let flown = kernel::fly(self.flights, self.config, &mut recorder);
+        let flown = kernel::fly::<W, 3, M, L, _>(self.flights, self.config, &mut recorder);
         recorder.finish(&flown)
     }
 }
@@ -284,14 +304,13 @@ pub fn measure(flight: &Flight, config: &SimConfig, also: &mut dyn Observer) -> 
     if !kernel::supported(flight) {
         return measure_scalar(flight, config, also);
     }
-    let job = Measure {
-        flights: &[flight],
+    let blocks = flight.controller.law.def().measure_block(
+        kernel::Isa::preferred(),
+        &[flight],
         config,
-        observers: vec![also],
-    };
-    let bias = flight.model.plant.m() == 4;
-    let [metrics] = <[RunMetrics; 1]>::try_from(kernel::run(kernel::Isa::preferred(), bias, job))
-        .expect("one flight, one result");
+        vec![also],
+    );
+    let [metrics] = <[RunMetrics; 1]>::try_from(blocks).expect("one flight, one result");
     metrics
 }
 

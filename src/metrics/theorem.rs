@@ -10,7 +10,7 @@
 
 use nalgebra::DMatrix;
 
-use crate::law::{GainUpdate, Law};
+use crate::law::GainUpdate;
 use crate::sim::Flight;
 
 /// What the bound needs, or why the theorem does not cover a flight.
@@ -35,7 +35,7 @@ impl Theorem {
 
     fn inputs(flight: &Flight) -> Result<Self, &'static str> {
         let gain = &flight.controller.gain;
-        let Law::Ocm { nu } = flight.controller.law else {
+        let Some(nu) = flight.controller.law.ocm_nu() else {
             return Err("not the ocm law");
         };
         let GainUpdate::Covariance { eta, beta, .. } = gain.update else {

@@ -7,7 +7,7 @@
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVectorView, DVectorViewMut};
 
 use super::{Command, Flight, System};
-use crate::law::{GainUpdate, Law};
+use crate::law::{GainSize, GainUpdate, Law, Scalar};
 use crate::model::Basis;
 
 /// Offsets of x, xm, Θ and Γ in the flat state vector.
@@ -70,6 +70,7 @@ pub(crate) struct Dynamics {
     up: Vec<f64>,
     e: Vec<f64>,
     theta_phi: Vec<f64>,
+    w_theta_phi: Vec<f64>,
     s: Vec<f64>,
     g: Vec<f64>,
     gphi: Vec<f64>,
@@ -126,10 +127,32 @@ impl Dynamics {
             up: vec![0.0; p],
             e: vec![0.0; n],
             theta_phi: vec![0.0; p],
+            w_theta_phi: vec![0.0; p],
             s: vec![0.0; p],
             g: vec![0.0; p],
             gphi: vec![0.0; m],
         }
+    }
+
+    /// What the law sees at state `y` from the measured state `x` (with `self.phi` its basis):
+    /// s = Bᵀ P e and Wᵀ Θᵀ Φ, in `self.s` and `self.w_theta_phi`.
+    fn track(&mut self, y: &[f64], x: &[f64]) {
+        let Layout { n, m, p } = self.dims;
+        for (e, (xm, x)) in self.e.iter_mut().zip(y[n..2 * n].iter().zip(x)) {
+            *e = xm - x;
+        }
+        let e = DVectorView::from_slice(&self.e, n);
+        DVectorViewMut::from_slice(&mut self.s, p).gemv_tr(1.0, &self.pb, &e, 0.0);
+        let theta = DMatrixView::from_slice(&y[2 * n..2 * n + m * p], m, p);
+        let phi = DVectorView::from_slice(&self.phi, m);
+        let mut theta_phi = DVectorViewMut::from_slice(&mut self.theta_phi, p);
+        theta_phi.gemv_tr(1.0, &theta, &phi, 0.0);
+        DVectorViewMut::from_slice(&mut self.w_theta_phi, p).gemv_tr(
+            1.0,
+            &self.w,
+            &DVectorView::from_slice(&self.theta_phi, p),
+            0.0,
+        );
     }
 
     /// The bound on the plant's and the reference model's own |λ|.
@@ -172,8 +195,8 @@ impl Dynamics {
     /// An estimate of the largest |λ| of the closed loop's Jacobian at state `y`, from the
     /// fast modes the adaptive law adds (with c = Φᵀ Γn Φ, Γn the gain the law uses):
     /// - the adaptive loop, z̈ ≈ -c Bᵀ P B z for z = Θ̃ᵀ Φ: |λ| ≈ sqrt(c λmax(Bᵀ P B));
-    /// - OCM's damping of Θ by ν Γn Φ Φᵀ Θ W: ν c ρ(W);
-    /// - σ- and e-modification's leakage: σ ‖Γn‖ and μ ‖Bᵀ P e‖ ‖Γn‖;
+    /// - the law's own terms ([`crate::law::AdaptiveLaw::stiffness`]): OCM's damping of Θ by
+    ///   ν Γn Φ Φᵀ Θ W, ν c ρ(W); σ- and e-modification's leakage, σ ‖Γn‖ and μ ‖Bᵀ P e‖ ‖Γn‖;
     /// - the covariance update's own decay, 2 η Φᵀ Γ Φ / (1 + Φᵀ R Φ);
     /// - and the plant's and reference model's own.
     ///
@@ -181,7 +204,7 @@ impl Dynamics {
     pub fn stiffness(&mut self, y: &[f64]) -> f64 {
         let Layout { n, m, p } = self.dims;
         let k = &self.stiffness;
-        if self.law == Law::None {
+        if !self.law.adapts() {
             return k.plant;
         }
         let gamma = DMatrixView::from_slice(&y[2 * n + m * p..], m, m);
@@ -190,20 +213,19 @@ impl Dynamics {
         let scale = Self::normalizer(self.normalization_r, &self.phi);
         let c = scale * phi_gamma_phi;
         let mut rho = k.plant.max((c * k.bt_p_b).sqrt());
-        let gamma_norm = scale * gamma.norm();
-        rho = rho.max(match self.law {
-            Law::Ocm { nu } => nu * c * k.w,
-            Law::SigmaMod { sigma } => sigma * gamma_norm,
-            Law::EMod { mu } => {
-                for (e, (xm, x)) in self.e.iter_mut().zip(y[n..2 * n].iter().zip(&self.x_meas)) {
-                    *e = xm - x;
-                }
-                let e = DVectorView::from_slice(&self.e, n);
-                let s = self.pb.tr_mul(&e);
-                mu * s.norm() * gamma_norm
-            }
-            Law::None | Law::Mrac => 0.0,
-        });
+        let gain = GainSize {
+            norm: scale * gamma.norm(),
+            phi_gamma_phi: c,
+            w: k.w,
+        };
+        let x_meas = std::mem::take(&mut self.x_meas);
+        self.track(y, &x_meas);
+        self.x_meas = x_meas;
+        let at = Scalar {
+            s: &self.s,
+            w_theta_phi: &self.w_theta_phi,
+        };
+        rho = rho.max(self.law.def().stiffness(self.law.values(), &at, &gain));
         if let GainUpdate::Covariance {
             eta, normalized_r, ..
         } = self.update
@@ -247,43 +269,46 @@ impl System for Dynamics {
             *d += b * r;
         }
 
-        if self.law == Law::None {
+        if !self.law.adapts() {
             dtheta.fill(0.0);
             dgamma.fill(0.0);
             return;
         }
 
         // The law sees the measured state.
-        let x = match &self.noise {
+        let x_meas = std::mem::take(&mut self.x_meas);
+        match &self.noise {
             Some(noise) => {
-                for ((xm, x), v) in self.x_meas.iter_mut().zip(&y[..n]).zip(noise) {
+                let mut x_meas = x_meas;
+                for ((xm, x), v) in x_meas.iter_mut().zip(&y[..n]).zip(noise) {
                     *xm = x + v;
                 }
-                self.basis.eval(&self.x_meas, &mut self.phi);
-                DVectorView::from_slice(&self.x_meas, n)
+                self.basis.eval(&x_meas, &mut self.phi);
+                self.track(y, &x_meas);
+                self.x_meas = x_meas;
             }
             None => {
                 self.phi.copy_from_slice(&self.phi_true);
-                x
+                self.track(y, &y[..n]);
+                self.x_meas = x_meas;
             }
-        };
+        }
         let phi = DVectorView::from_slice(&self.phi, m);
 
-        // s = Bᵀ P e, and the law's error signal g (the bracket of eq. 9 times B).
-        for (e, (xm, x)) in self.e.iter_mut().zip(xm.iter().zip(x.iter())) {
-            *e = xm - x;
+        // The law's error signal g and leakage c.
+        let at = Scalar {
+            s: &self.s,
+            w_theta_phi: &self.w_theta_phi,
+        };
+        let (law, values) = (self.law.def(), self.law.values());
+        for (k, g) in self.g.iter_mut().enumerate() {
+            *g = law.signal(values, &at, k);
         }
-        let e = DVectorView::from_slice(&self.e, n);
-        let mut s = DVectorViewMut::from_slice(&mut self.s, p);
-        s.gemv_tr(1.0, &self.pb, &e, 0.0);
-        let mut g = DVectorViewMut::from_slice(&mut self.g, p);
-        g.copy_from(&s);
-        if let Law::Ocm { nu } = self.law {
-            // g = Bᵀ P e - ν (Φᵀ Θ Bᵀ P Am⁻¹ B)ᵀ = s - ν Wᵀ Θᵀ Φ
-            let mut theta_phi = DVectorViewMut::from_slice(&mut self.theta_phi, p);
-            theta_phi.gemv_tr(1.0, &theta, &phi, 0.0);
-            g.gemv_tr(-nu, &self.w, &theta_phi, 1.0);
-        }
+        let leakage = if law.leaks() {
+            law.leakage(values, &at)
+        } else {
+            0.0
+        };
 
         // Θ̇ = -Γn (Φ gᵀ + c Θ), Γn the (possibly normalized) gain, c the leakage.
         let mut gphi = DVectorViewMut::from_slice(&mut self.gphi, m);
@@ -293,11 +318,6 @@ impl System for Dynamics {
         let g = DVectorView::from_slice(&self.g, p);
         let mut dtheta = DMatrixViewMut::from_slice(dtheta, m, p);
         dtheta.ger(-scale, &gphi, &g, 0.0);
-        let leakage = match self.law {
-            Law::SigmaMod { sigma } => sigma,
-            Law::EMod { mu } => mu * DVectorView::from_slice(&self.s, p).norm(),
-            _ => 0.0,
-        };
         if leakage != 0.0 {
             dtheta.gemm(-scale * leakage, &gamma, &theta, 1.0);
         }

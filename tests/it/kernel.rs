@@ -2,7 +2,9 @@
 //! random scenarios over every law, gain adjustment, command kind, actuator limit, noise,
 //! reset and uncertainty change.
 
-use adaptmc::law::{Controller, Gain, GainUpdate, Law, Reset};
+use adaptmc::law::{
+    Controller, EMod, Gain, GainUpdate, Law, Mrac, NoAdaptation, Ocm, Reset, SigmaMod,
+};
 use adaptmc::metrics::{Outcome, RunMetrics, measure_all, measure_scalar};
 use adaptmc::model::{Basis, Model, Plant};
 use adaptmc::sim::{
@@ -14,17 +16,11 @@ use rand_chacha::ChaCha8Rng;
 
 fn law(rng: &mut impl Rng, kind: usize) -> Law {
     match kind {
-        0 => Law::None,
-        1 => Law::Mrac,
-        2 => Law::SigmaMod {
-            sigma: 0.5 * rng.random::<f64>(),
-        },
-        3 => Law::EMod {
-            mu: 2.0 * rng.random::<f64>(),
-        },
-        _ => Law::Ocm {
-            nu: 0.05 + 0.5 * rng.random::<f64>(),
-        },
+        0 => Law::new(&NoAdaptation, &[]),
+        1 => Law::new(&Mrac, &[]),
+        2 => Law::new(&SigmaMod, &[0.5 * rng.random::<f64>()]),
+        3 => Law::new(&EMod, &[2.0 * rng.random::<f64>()]),
+        _ => Law::new(&Ocm, &[0.05 + 0.5 * rng.random::<f64>()]),
     }
 }
 
@@ -165,8 +161,16 @@ fn scenario(rng: &mut impl Rng, i: usize, duration: f64) -> Flight {
     f
 }
 
+/// Whether a run's outcome grows every difference, rounding included, at its own rate.
+pub(super) fn unstable(outcome: Outcome) -> bool {
+    matches!(
+        outcome,
+        Outcome::GrowingOscillation | Outcome::Diverged | Outcome::Undecided | Outcome::NonFinite
+    )
+}
+
 /// Whether two runs agree to `rel` on every metric and their outcome.
-fn differences(a: &RunMetrics, b: &RunMetrics, rel: f64) -> Vec<String> {
+pub(super) fn differences(a: &RunMetrics, b: &RunMetrics, rel: f64) -> Vec<String> {
     let close = |x: f64, y: f64| {
         x == y || (x.is_nan() && y.is_nan()) || (x - y).abs() <= rel * x.abs().max(y.abs()) + 1e-12
     };
@@ -218,13 +222,7 @@ fn the_kernel_flies_what_the_scalar_simulator_flies() {
         let oracle = measure_scalar(f, &config, &mut ());
         // An unstable loop grows every difference, rounding included, at its own rate, so two
         // implementations that round differently (fused multiply-adds) part at that rate.
-        let unstable = matches!(
-            oracle.outcome,
-            Outcome::GrowingOscillation
-                | Outcome::Diverged
-                | Outcome::Undecided
-                | Outcome::NonFinite
-        );
+        let unstable = unstable(oracle.outcome);
         let tight = differences(&oracle, b, if unstable { 1e-6 } else { 1e-9 });
         if tight.is_empty() {
             continue;

@@ -1,7 +1,7 @@
 //! Reductions between the adaptive laws, checked on whole closed-loop runs of the paper's
 //! aircraft with a 50 ms delay: each pair must fly the same trajectory, sample for sample.
 
-use adaptmc::law::{Controller, Gain, GainUpdate, Law, preset};
+use adaptmc::law::{Controller, EMod, Gain, GainUpdate, Law, Ocm, SigmaMod, preset};
 use adaptmc::metrics::measure;
 use adaptmc::model::Model;
 use adaptmc::sim::{
@@ -34,14 +34,14 @@ fn record(controller: Controller, seconds: f64) -> Vec<f64> {
 fn ocm_with_nu_zero_is_mrac() {
     let mrac = preset("mrac").unwrap();
     let ocm0 = Controller {
-        law: Law::Ocm { nu: 0.0 },
+        law: Law::new(&Ocm, &[0.0]),
         ..mrac
     };
     let (a, b) = (record(mrac, 10.0), record(ocm0, 10.0));
     assert_eq!(a, b);
     // And ν > 0 really changes the run, so the comparison can fail.
     let ocm = Controller {
-        law: Law::Ocm { nu: 0.2 },
+        law: Law::new(&Ocm, &[0.2]),
         ..mrac
     };
     assert_ne!(a, record(ocm, 10.0));
@@ -67,14 +67,14 @@ fn covariance_with_beta_and_eta_zero_is_a_fixed_gain() {
 fn sigma_and_e_modification_with_zero_leakage_are_mrac() {
     let mrac = preset("mrac").unwrap();
     let a = record(mrac, 5.0);
-    for law in [Law::SigmaMod { sigma: 0.0 }, Law::EMod { mu: 0.0 }] {
+    for law in [Law::new(&SigmaMod, &[0.0]), Law::new(&EMod, &[0.0])] {
         assert_eq!(a, record(Controller { law, ..mrac }, 5.0), "{law:?}");
     }
     assert_ne!(
         a,
         record(
             Controller {
-                law: Law::SigmaMod { sigma: 0.1 },
+                law: Law::new(&SigmaMod, &[0.1]),
                 ..mrac
             },
             5.0
@@ -134,7 +134,7 @@ impl Observer for MaxGammaNorm {
 /// A covariance gain with forgetting factor β bounded by projection at R0.
 fn projected(beta: f64, eta: f64, r0: f64) -> Controller {
     Controller {
-        law: Law::Ocm { nu: 0.2 },
+        law: Law::new(&Ocm, &[0.2]),
         gain: Gain {
             update: GainUpdate::Covariance {
                 beta,

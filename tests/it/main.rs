@@ -2,6 +2,7 @@
 
 mod campaign;
 mod cli;
+mod custom_law;
 mod gate;
 mod kernel;
 mod laws;

@@ -3,7 +3,7 @@
 //! and sensor noise shared by the controllers of a scenario but not across scenarios.
 
 use adaptmc::campaign::Campaign;
-use adaptmc::law::{Controller, Gain, GainUpdate, Law, preset};
+use adaptmc::law::{Controller, EMod, Gain, GainUpdate, Law, Mrac, Ocm, SigmaMod, preset};
 use adaptmc::metrics::{RunMetrics, measure, measure_scalar};
 use adaptmc::model::Model;
 use adaptmc::sim::{
@@ -170,13 +170,14 @@ fn hand_derived(model: &Model, c: &Controller, k: &Kept) -> (DVector<f64>, DMatr
         Some(r) => &gamma / phi_r(r),
         None => gamma.clone(),
     };
-    let theta_dot = match c.law {
-        Law::None => DVector::zeros(3),
-        Law::Mrac => -(&g * &phi) * s,
-        Law::SigmaMod { sigma } => -(&g * (&phi * s + &theta * sigma)),
-        Law::EMod { mu } => -(&g * (&phi * s + &theta * (mu * s.abs()))),
+    let theta_dot = match (c.law.name(), c.law.values()) {
+        ("none", []) => DVector::zeros(3),
+        ("mrac", []) => -(&g * &phi) * s,
+        ("sigma-mod", [sigma]) => -(&g * (&phi * s + &theta * *sigma)),
+        ("e-mod", [mu]) => -(&g * (&phi * s + &theta * (mu * s.abs()))),
         // Eq. 9: Θ̇ = -Γ Φ (eᵀ P B - ν Φᵀ Θ Bᵀ P Am⁻¹ B).
-        Law::Ocm { nu } => -(&g * &phi) * (s - nu * phi.dot(&theta) * d.bt_p_aminv_b[(0, 0)]),
+        ("ocm", [nu]) => -(&g * &phi) * (s - nu * phi.dot(&theta) * d.bt_p_aminv_b[(0, 0)]),
+        other => panic!("no hand-derived Θ̇ for {other:?}"),
     };
     let gamma_dot = match c.gain.update {
         GainUpdate::Fixed => DMatrix::zeros(3, 3),
@@ -211,18 +212,24 @@ fn each_law_moves_theta_and_gamma_as_the_paper_writes_it() {
         ..Gain::fixed(3000.0)
     };
     let controllers = [
-        (Law::Mrac, gain(GainUpdate::Fixed, None)),
-        (Law::SigmaMod { sigma: 0.3 }, gain(GainUpdate::Fixed, None)),
-        (Law::EMod { mu: 1.5 }, gain(GainUpdate::Fixed, None)),
-        (Law::Ocm { nu: 0.2 }, gain(GainUpdate::Fixed, None)),
-        (Law::Ocm { nu: 0.2 }, gain(covariance(0.0, None), None)),
-        (Law::Ocm { nu: 0.2 }, gain(covariance(0.5, None), None)),
+        (Law::new(&Mrac, &[]), gain(GainUpdate::Fixed, None)),
+        (Law::new(&SigmaMod, &[0.3]), gain(GainUpdate::Fixed, None)),
+        (Law::new(&EMod, &[1.5]), gain(GainUpdate::Fixed, None)),
+        (Law::new(&Ocm, &[0.2]), gain(GainUpdate::Fixed, None)),
+        (Law::new(&Ocm, &[0.2]), gain(covariance(0.0, None), None)),
+        (Law::new(&Ocm, &[0.2]), gain(covariance(0.5, None), None)),
         (
-            Law::Ocm { nu: 0.2 },
+            Law::new(&Ocm, &[0.2]),
             gain(covariance(0.5, Some(800.0)), None),
         ),
-        (Law::Ocm { nu: 0.2 }, gain(GainUpdate::Fixed, Some(1000.0))),
-        (Law::Mrac, gain(covariance(0.2, None), Some(500.0))),
+        (
+            Law::new(&Ocm, &[0.2]),
+            gain(GainUpdate::Fixed, Some(1000.0)),
+        ),
+        (
+            Law::new(&Mrac, &[]),
+            gain(covariance(0.2, None), Some(500.0)),
+        ),
     ];
     for (law, gain) in controllers {
         let c = Controller { law, gain };

@@ -3,7 +3,7 @@
 //! command kind, with and without sensor noise, with the uncertainty appearing late; false
 //! alarms counted over thousands of stable loops; and the outcomes the verdict names.
 
-use adaptmc::law::{Controller, Gain, Law, preset};
+use adaptmc::law::{Controller, EMod, Gain, Law, preset};
 use adaptmc::margin::{Search, nominal_margin, search};
 use adaptmc::metrics::{Outcome, RunMetrics, measure};
 use adaptmc::model::Model;
@@ -273,7 +273,7 @@ fn stable_loops_raise_no_false_alarms() {
 #[test]
 fn e_modification_holds_a_limit_cycle_with_its_amplitude_and_frequency() {
     let emod = Controller {
-        law: Law::EMod { mu: 1.0 },
+        law: Law::new(&EMod, &[1.0]),
         gain: Gain::fixed(3000.0),
     };
     let f = flight(emod, 1.0, 80.0, Command::step(0.1));

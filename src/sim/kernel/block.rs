@@ -15,7 +15,7 @@ use rand_distr::StandardNormal;
 
 use super::lanes::{Lanes, Mask};
 use super::watch::{Block, Watch};
-use crate::law::{GainUpdate, Law};
+use crate::law::{AdaptiveLaw, GainSize, GainUpdate, MAX_PARAMS, Tracking};
 use crate::sim::{Command, Flight, Flown, SimConfig, Stop};
 
 /// The state a loop integrates: x, xm, Θ (M, one input) and Γ (M × M, row-major).
@@ -80,6 +80,15 @@ impl<const W: usize, const N: usize, const M: usize> State<W, N, M> {
     }
 
     #[inline(always)]
+    fn scale_gamma(&mut self, scale: Lanes<W>) {
+        for row in self.gamma.iter_mut() {
+            for g in row.iter_mut() {
+                *g = *g * scale;
+            }
+        }
+    }
+
+    #[inline(always)]
     fn gamma_norm2(&self) -> Lanes<W> {
         let mut sum = Lanes::splat(0.0);
         for row in &self.gamma {
@@ -91,14 +100,31 @@ impl<const W: usize, const N: usize, const M: usize> State<W, N, M> {
     }
 }
 
-/// What a law does to Θ̇ = -Γn (Φ g + c Θ): its error signal g and leakage c.
-#[derive(Clone, Copy, Debug)]
-enum LawLanes<const W: usize> {
-    None,
-    Mrac,
-    SigmaMod(Lanes<W>),
-    EMod(Lanes<W>),
-    Ocm(Lanes<W>),
+/// What the law sees at a state (one input): s = Bᵀ P e, and Wᵀ Θᵀ Φ when it asks.
+struct LaneTracking<'a, const W: usize, const M: usize> {
+    s: Lanes<W>,
+    theta: &'a [Lanes<W>; M],
+    phi: &'a [Lanes<W>; M],
+    w: f64,
+}
+
+impl<const W: usize, const M: usize> Tracking<Lanes<W>> for LaneTracking<'_, W, M> {
+    #[inline(always)]
+    fn s(&self, _k: usize) -> Lanes<W> {
+        self.s
+    }
+    #[inline(always)]
+    fn s_norm(&self) -> Lanes<W> {
+        self.s.abs()
+    }
+    #[inline(always)]
+    fn w_theta_phi(&self, _k: usize) -> Lanes<W> {
+        let mut theta_phi = Lanes::splat(0.0);
+        for j in 0..M {
+            theta_phi = self.theta[j].mul_add(self.phi[j], theta_phi);
+        }
+        Lanes::splat(self.w) * theta_phi
+    }
 }
 
 /// The covariance update's parameters, per lane.
@@ -120,7 +146,7 @@ struct Held<const W: usize, const N: usize, const M: usize> {
 }
 
 /// The plant, design and controller shared by every lane, with each lane's own parameters.
-struct Loop<const W: usize, const N: usize, const M: usize> {
+struct Loop<const W: usize, const N: usize, const M: usize, L> {
     a: [[f64; N]; N],
     b: [f64; N],
     am: [[f64; N]; N],
@@ -130,7 +156,9 @@ struct Loop<const W: usize, const N: usize, const M: usize> {
     kx: [f64; N],
     kr0: f64,
     p: [[f64; N]; N],
-    law: LawLanes<W>,
+    /// The law's parameters, in the order of its list.
+    params: [Lanes<W>; MAX_PARAMS],
+    law: std::marker::PhantomData<L>,
     covariance: Option<Covariance<W>>,
     normalization_r: Option<Lanes<W>>,
     gamma0: Lanes<W>,
@@ -200,7 +228,7 @@ impl<'a, const W: usize> Commands<'a, W> {
     }
 }
 
-impl<const W: usize, const N: usize, const M: usize> Loop<W, N, M> {
+impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, M, L> {
     #[inline(always)]
     fn basis(&self, x: &[Lanes<W>; N]) -> [Lanes<W>; M] {
         let mut phi = [Lanes::splat(1.0); M];
@@ -219,6 +247,26 @@ impl<const W: usize, const N: usize, const M: usize> Loop<W, N, M> {
                 }
                 r.mul_add(s, Lanes::splat(1.0)).recip()
             }
+        }
+    }
+
+    /// What the law sees at `y` from the measured state and its basis.
+    #[inline(always)]
+    fn tracking<'a>(
+        &self,
+        y: &'a State<W, N, M>,
+        x_meas: &[Lanes<W>; N],
+        phi: &'a [Lanes<W>; M],
+    ) -> LaneTracking<'a, W, M> {
+        let mut s = Lanes::splat(0.0);
+        for i in 0..N {
+            s = (y.xm[i] - x_meas[i]).mul_add(Lanes::splat(self.pb[i]), s);
+        }
+        LaneTracking {
+            s,
+            theta: &y.theta,
+            phi,
+            w: self.w,
         }
     }
 
@@ -241,7 +289,7 @@ impl<const W: usize, const N: usize, const M: usize> Loop<W, N, M> {
             d.x[i] = up.mul_add(Lanes::splat(self.b[i]), dx);
             d.xm[i] = r.mul_add(Lanes::splat(self.bm0[i]), dxm);
         }
-        if matches!(self.law, LawLanes::None) {
+        if !L::ADAPTS {
             return d;
         }
         let mut x_meas = y.x;
@@ -255,22 +303,9 @@ impl<const W: usize, const N: usize, const M: usize> Loop<W, N, M> {
         } else {
             phi_true
         };
-        let mut s = Lanes::splat(0.0);
-        for i in 0..N {
-            s = (y.xm[i] - x_meas[i]).mul_add(Lanes::splat(self.pb[i]), s);
-        }
-        let (g, leakage) = match self.law {
-            LawLanes::None | LawLanes::Mrac => (s, None),
-            LawLanes::SigmaMod(sigma) => (s, Some(sigma)),
-            LawLanes::EMod(mu) => (s, Some(mu * s.abs())),
-            LawLanes::Ocm(nu) => {
-                let mut theta_phi = Lanes::splat(0.0);
-                for j in 0..M {
-                    theta_phi = y.theta[j].mul_add(phi[j], theta_phi);
-                }
-                (s - nu * theta_phi * self.w, None)
-            }
-        };
+        let at = self.tracking(y, &x_meas, &phi);
+        let g = L::signal(&self.params, &at, 0);
+        let leakage = L::LEAKS.then(|| L::leakage(&self.params, &at));
         let mut gphi = [Lanes::splat(0.0); M];
         for (i, gp) in gphi.iter_mut().enumerate() {
             for j in 0..M {
@@ -314,7 +349,7 @@ impl<const W: usize, const N: usize, const M: usize> Loop<W, N, M> {
                     .mul_add(twin.x[j] - primary.x[j], d2);
             }
         }
-        if !matches!(self.law, LawLanes::None) {
+        if L::ADAPTS {
             let mut t2 = Lanes::splat(0.0);
             for j in 0..M {
                 let d = twin.theta[j] - primary.theta[j];
@@ -357,7 +392,7 @@ impl<const W: usize, const N: usize, const M: usize> Loop<W, N, M> {
     /// The stiffness estimate of [`crate::sim::dynamics`], from the step's measured Φ.
     #[inline(always)]
     fn stiffness(&self, y: &State<W, N, M>, x_meas: &[Lanes<W>; N]) -> Lanes<W> {
-        if matches!(self.law, LawLanes::None) {
+        if !L::ADAPTS {
             return self.stiff_plant;
         }
         let phi = self.basis(x_meas);
@@ -373,20 +408,13 @@ impl<const W: usize, const N: usize, const M: usize> Loop<W, N, M> {
         let scale = Self::normalizer(self.normalization_r, &phi);
         let c = scale * pgp;
         let mut rho = self.stiff_plant.max((c * self.stiff_bpb).sqrt());
-        let gamma_norm = scale * gnorm2.sqrt();
-        let law = match self.law {
-            LawLanes::Ocm(nu) => nu * c * self.stiff_w,
-            LawLanes::SigmaMod(sigma) => sigma * gamma_norm,
-            LawLanes::EMod(mu) => {
-                let mut s = Lanes::splat(0.0);
-                for i in 0..N {
-                    s = (y.xm[i] - x_meas[i]).mul_add(Lanes::splat(self.pb[i]), s);
-                }
-                mu * s.abs() * gamma_norm
-            }
-            LawLanes::None | LawLanes::Mrac => Lanes::splat(0.0),
+        let gain = GainSize {
+            norm: scale * gnorm2.sqrt(),
+            phi_gamma_phi: c,
+            w: self.stiff_w,
         };
-        rho = rho.max(law);
+        let at = self.tracking(y, x_meas, &phi);
+        rho = rho.max(L::stiffness(&self.params, &at, &gain));
         if let Some(cov) = self.covariance {
             let k = Lanes::splat(2.0) * cov.eta * Self::normalizer(cov.normalized_r, &phi);
             rho = rho.max(k * pgp);
@@ -397,8 +425,8 @@ impl<const W: usize, const N: usize, const M: usize> Loop<W, N, M> {
 
 /// One RK4 (or Euler) step of `h` per lane, the command at its stages given.
 #[inline(always)]
-fn integrate<const W: usize, const N: usize, const M: usize>(
-    lp: &Loop<W, N, M>,
+fn integrate<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw>(
+    lp: &Loop<W, N, M, L>,
     r: &[Lanes<W>; 3],
     rk4: bool,
     y: &mut State<W, N, M>,
@@ -516,9 +544,9 @@ struct Track<const W: usize> {
 impl<const W: usize> Track<W> {
     /// Puts the twin of the lanes of `m` back at its injection distance from the loop.
     #[inline(always)]
-    fn inject<const N: usize, const M: usize>(
+    fn inject<const N: usize, const M: usize, L: AdaptiveLaw>(
         &mut self,
-        lp: &Loop<W, N, M>,
+        lp: &Loop<W, N, M, L>,
         m: Mask<W>,
         twin: &mut Copy_<W, N, M>,
         primary: &Copy_<W, N, M>,
@@ -539,9 +567,9 @@ impl<const W: usize> Track<W> {
     /// Measures the twin after a step (but where it was just restarted, `bad`), and rescales
     /// it towards the loop where it drifted out of the band.
     #[inline(always)]
-    fn follow<const N: usize, const M: usize>(
+    fn follow<const N: usize, const M: usize, L: AdaptiveLaw>(
         &mut self,
-        lp: &Loop<W, N, M>,
+        lp: &Loop<W, N, M, L>,
         bad: Mask<W>,
         active: Mask<W>,
         twin: &mut Copy_<W, N, M>,
@@ -580,9 +608,9 @@ struct Actuators<const W: usize> {
 impl<const W: usize, const N: usize, const M: usize> Copy_<W, N, M> {
     /// u = -Kx x + Kr r - Θᵀ Φ(x) of the measured state, through the actuator and the delay.
     #[inline(always)]
-    fn control(
+    fn control<L: AdaptiveLaw>(
         &mut self,
-        lp: &Loop<W, N, M>,
+        lp: &Loop<W, N, M, L>,
         r: Lanes<W>,
         noise: &[Lanes<W>; N],
         act: &Actuators<W>,
@@ -617,7 +645,7 @@ impl<const W: usize, const N: usize, const M: usize> Copy_<W, N, M> {
 /// block at every sample, and returns how each lane's flight ended. Every flight must share
 /// the model and the controller's law and gain kinds with the first ([`super::compatible`]).
 #[inline(always)]
-pub fn fly<const W: usize, const N: usize, const M: usize, Wt: Watch<W, N, M>>(
+pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: Watch<W, N, M>>(
     flights: &[&Flight],
     config: &SimConfig,
     watch: &mut Wt,
@@ -657,25 +685,13 @@ pub fn fly<const W: usize, const N: usize, const M: usize, Wt: Watch<W, N, M>>(
         c
     };
     let controller = first.controller;
-    let law = match controller.law {
-        Law::None => LawLanes::None,
-        Law::Mrac => LawLanes::Mrac,
-        Law::SigmaMod { .. } => LawLanes::SigmaMod(per_lane(
-            &|f| match f.controller.law {
-                Law::SigmaMod { sigma } => sigma,
-                _ => unreachable!("compatible lanes"),
-            },
-            0.0,
-        )),
-        Law::EMod { .. } => LawLanes::EMod(per_lane(
-            &|f| match f.controller.law {
-                Law::EMod { mu } => mu,
-                _ => unreachable!("compatible lanes"),
-            },
-            0.0,
-        )),
-        Law::Ocm { .. } => LawLanes::Ocm(per_lane(&|f| f.controller.law.nu(), 0.0)),
-    };
+    debug_assert!(flights.iter().all(|f| f.controller.law.name() == L::NAME));
+    let mut params = [Lanes::splat(0.0); MAX_PARAMS];
+    for (i, f) in flights.iter().enumerate() {
+        for (p, v) in params.iter_mut().zip(f.controller.law.values()) {
+            p.0[i] = *v;
+        }
+    }
     let covariance_of = |f: &Flight| match f.controller.gain.update {
         GainUpdate::Covariance {
             beta,
@@ -699,7 +715,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, Wt: Watch<W, N, M>>(
         },
         0.0,
     );
-    let lp = Loop::<W, N, M> {
+    let lp = Loop::<W, N, M, L> {
         a: matrix(&plant.a),
         b: column(&plant.b),
         am: matrix(&design.am),
@@ -715,7 +731,8 @@ pub fn fly<const W: usize, const N: usize, const M: usize, Wt: Watch<W, N, M>>(
         },
         kr0: design.kr[(0, 0)],
         p: matrix(&design.p),
-        law,
+        params,
+        law: std::marker::PhantomData,
         covariance,
         normalization_r: controller
             .gain
@@ -880,7 +897,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, Wt: Watch<W, N, M>>(
             u_plant: primary.u_plant,
             theta: &primary.y.theta,
             gamma: &primary.y.gamma,
-            gamma_scale: Loop::<W, N, M>::normalizer(lp.normalization_r, &primary.phi),
+            gamma_scale: Loop::<W, N, M, L>::normalizer(lp.normalization_r, &primary.phi),
             theta_star: &theta_star,
             twin_ratio: track.now.max(Lanes::splat(f64::MIN_POSITIVE)) * track.injected_at.recip(),
             twin_log_scale: track.log_scale,
@@ -948,25 +965,15 @@ pub fn fly<const W: usize, const N: usize, const M: usize, Wt: Watch<W, N, M>>(
             let rs = cmd.stages(ts, h);
             let masked = !(all_on && most == 1);
             let (before_p, before_t) = (primary.y, twin.y);
-            match r0 {
-                None => {
-                    integrate(&lp, &rs, rk4, &mut primary.y, h, &held_p);
-                    integrate(&lp, &rs, rk4, &mut twin.y, h, &held_t);
-                }
-                Some(r0) => {
-                    let (rate, scale) = project(&lp, &rs, rk4, &mut primary.y, h, &held_p, r0);
-                    let held = Held {
-                        gamma_rate: rate,
-                        ..held_t
-                    };
-                    integrate(&lp, &rs, rk4, &mut twin.y, h, &held);
-                    for row in twin.y.gamma.iter_mut() {
-                        for g in row.iter_mut() {
-                            *g = *g * scale;
-                        }
-                    }
-                }
-            }
+            sub_step(
+                &lp,
+                &rs,
+                rk4,
+                (&mut primary.y, &mut twin.y),
+                h,
+                (&held_p, &held_t),
+                r0,
+            );
             // Lanes done with their sub-steps, or stopped, keep their state.
             if masked {
                 let off = on.negate();
@@ -1033,77 +1040,126 @@ pub fn fly<const W: usize, const N: usize, const M: usize, Wt: Watch<W, N, M>>(
     flown
 }
 
-/// One sub-step under projection (eq. 38), lane by lane as
-/// [`crate::sim::closed_loop`]'s `Loop::project`; returns the rate the update ran at and the
-/// scale that put Γ back on the bound, for the twin to follow.
+/// The passes of a sub-step.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Pass {
+    /// The loop, its gain updated freely.
+    Free,
+    /// The loop again from the start, its gain held (projection).
+    Held,
+    /// The loop again, its gain updated at the rate projection found.
+    AtRate,
+    /// The twin, at the loop's rate.
+    Twin,
+}
+
+/// One sub-step of the loop and its twin, with projection (eq. 38) lane by lane as
+/// [`crate::sim::closed_loop`]'s `Loop::project` when `r0` bounds ‖Γ‖: the twin follows the
+/// rate the loop's update ran at and the scale that put Γ back on the bound. Every pass goes
+/// through one call of [`integrate`], so that the right-hand side is compiled once a kernel.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn project<const W: usize, const N: usize, const M: usize>(
-    lp: &Loop<W, N, M>,
+fn sub_step<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw>(
+    lp: &Loop<W, N, M, L>,
     r: &[Lanes<W>; 3],
     rk4: bool,
-    y: &mut State<W, N, M>,
+    (primary, twin): (&mut State<W, N, M>, &mut State<W, N, M>),
     h: Lanes<W>,
-    held: &Held<W, N, M>,
-    r0: Lanes<W>,
-) -> (Lanes<W>, Lanes<W>) {
-    let before = *y;
-    integrate(lp, r, rk4, y, h, held);
-    let (old2, new2, bound2) = (before.gamma_norm2(), y.gamma_norm2(), r0 * r0);
-    let needs = new2.gt(bound2).and(new2.gt(old2));
-    let one = Lanes::splat(1.0);
-    if !needs.any() {
-        return (one, one);
+    (held_p, held_t): (&Held<W, N, M>, &Held<W, N, M>),
+    r0: Option<Lanes<W>>,
+) {
+    let (zero, one) = (Lanes::splat(0.0), Lanes::splat(1.0));
+    let before = *primary;
+    let mut free = before;
+    let mut needs = Mask::splat(false);
+    let (mut along_chord, mut d_free) = (zero, zero);
+    let (mut rate, mut scale) = (one, one);
+    let mut pass = Pass::Free;
+    loop {
+        // Each pass flies a copy of its state, so that the compiler keeps it apart from the
+        // others (a reference to one or the other would keep every state in memory).
+        let (mut y, held) = match pass {
+            Pass::Free => (*primary, held_p),
+            Pass::Held | Pass::AtRate => (before, held_p),
+            Pass::Twin => (*twin, held_t),
+        };
+        let gamma_rate = match pass {
+            Pass::Free => one,
+            Pass::Held => zero,
+            Pass::AtRate | Pass::Twin => rate,
+        };
+        let held = Held {
+            gamma_rate,
+            ..*held
+        };
+        integrate(lp, r, rk4, &mut y, h, &held);
+        let y = &mut y;
+        pass = match (pass, r0) {
+            (Pass::Free, None) => {
+                *primary = *y;
+                Pass::Twin
+            }
+            (Pass::Free, Some(r0)) => {
+                *primary = *y;
+                let (old2, new2, bound2) = (before.gamma_norm2(), y.gamma_norm2(), r0 * r0);
+                needs = new2.gt(bound2).and(new2.gt(old2));
+                if !needs.any() {
+                    Pass::Twin
+                } else {
+                    free = *y;
+                    // Along the chord: the root of ‖Γ_k + α ΔΓ‖ = R0 (0 on the bound).
+                    let mut a = zero;
+                    let mut b = zero;
+                    for i in 0..M {
+                        for j in 0..M {
+                            let delta = free.gamma[i][j] - before.gamma[i][j];
+                            a = delta.mul_add(delta, a);
+                            b = before.gamma[i][j].mul_add(delta, b);
+                        }
+                    }
+                    let c = old2 - bound2;
+                    let inside = bound2.gt(old2);
+                    // a = ‖ΔΓ‖² > 0 where the step raised ‖Γ‖ from inside; elsewhere the
+                    // root is not used.
+                    let a = Lanes::select(needs.and(inside), a, one);
+                    let root = ((b * b - a * c).sqrt() - b) * a.recip();
+                    along_chord = Lanes::select(inside, root.max(zero).min(one), zero);
+                    d_free = lp.gamma_update_direction(&free, held_p);
+                    Pass::Held
+                }
+            }
+            (Pass::Held, _) => {
+                let d_held = lp.gamma_update_direction(y, held_p);
+                let still_outward = zero.le(d_held);
+                let turned = d_free.le(zero);
+                let denominator = Lanes::select(still_outward.or(turned), one, d_held - d_free);
+                let to_tangent = Lanes::select(
+                    still_outward,
+                    zero,
+                    Lanes::select(turned, one, d_held * denominator.recip()),
+                );
+                rate = Lanes::select(needs, along_chord.max(to_tangent), one);
+                Pass::AtRate
+            }
+            (Pass::AtRate, _) => {
+                // Lanes that needed it flew again at their rate; the others keep the free
+                // sub-step.
+                y.take_where(needs.negate(), &free);
+                let bound2 = r0.map_or(one, |r0| r0 * r0);
+                let norm2 = y.gamma_norm2();
+                let r0 = r0.unwrap_or(one);
+                scale = Lanes::select(needs.and(norm2.gt(bound2)), r0 * norm2.sqrt().recip(), one);
+                y.scale_gamma(scale);
+                *primary = *y;
+                Pass::Twin
+            }
+            (Pass::Twin, _) => {
+                if r0.is_some() {
+                    y.scale_gamma(scale);
+                }
+                *twin = *y;
+                return;
+            }
+        };
     }
-    let free = *y;
-    // Along the chord: the root of ‖Γ_k + α ΔΓ‖ = R0 (0 on the bound).
-    let mut a = Lanes::splat(0.0);
-    let mut b = Lanes::splat(0.0);
-    for i in 0..M {
-        for j in 0..M {
-            let delta = free.gamma[i][j] - before.gamma[i][j];
-            a = delta.mul_add(delta, a);
-            b = before.gamma[i][j].mul_add(delta, b);
-        }
-    }
-    let c = old2 - bound2;
-    let zero = Lanes::splat(0.0);
-    let inside = bound2.gt(old2);
-    // a = ‖ΔΓ‖² > 0 where the step raised ‖Γ‖ from inside; elsewhere the root is not used.
-    let a = Lanes::select(needs.and(inside), a, one);
-    let root = ((b * b - a * c).sqrt() - b) * a.recip();
-    let along_chord = Lanes::select(inside, root.max(zero).min(one), zero);
-    let d_free = lp.gamma_update_direction(&free, held);
-    *y = before;
-    let held_still = Held {
-        gamma_rate: zero,
-        ..*held
-    };
-    integrate(lp, r, rk4, y, h, &held_still);
-    let d_held = lp.gamma_update_direction(y, held);
-    let still_outward = zero.le(d_held);
-    let turned = d_free.le(zero);
-    let denominator = Lanes::select(still_outward.or(turned), one, d_held - d_free);
-    let to_tangent = Lanes::select(
-        still_outward,
-        zero,
-        Lanes::select(turned, one, d_held * denominator.recip()),
-    );
-    let rate = Lanes::select(needs, along_chord.max(to_tangent), one);
-    // Lanes that need it fly again at their rate; the others keep the free sub-step.
-    *y = before;
-    let held_at_rate = Held {
-        gamma_rate: rate,
-        ..*held
-    };
-    integrate(lp, r, rk4, y, h, &held_at_rate);
-    y.take_where(needs.negate(), &free);
-    let norm2 = y.gamma_norm2();
-    let scale = Lanes::select(needs.and(norm2.gt(bound2)), r0 * norm2.sqrt().recip(), one);
-    for row in y.gamma.iter_mut() {
-        for g in row.iter_mut() {
-            *g = *g * scale;
-        }
-    }
-    (rate, scale)
 }

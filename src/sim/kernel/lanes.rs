@@ -138,6 +138,29 @@ impl<const W: usize> Mask<W> {
     }
 }
 
+impl<const W: usize> crate::law::Real for Lanes<W> {
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        Lanes::splat(v)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        Lanes::abs(self)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        Lanes::sqrt(self)
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        Lanes::max(self, other)
+    }
+    #[inline(always)]
+    fn min(self, other: Self) -> Self {
+        Lanes::min(self, other)
+    }
+}
+
 impl<const W: usize> Add for Lanes<W> {
     type Output = Self;
     #[inline(always)]

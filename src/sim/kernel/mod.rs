@@ -115,7 +115,7 @@ pub fn compatible(a: &Flight, b: &Flight) -> bool {
     let kind = |f: &Flight| {
         let g = &f.controller.gain;
         (
-            std::mem::discriminant(&f.controller.law),
+            f.controller.law.name(),
             match g.update {
                 GainUpdate::Fixed => (false, false),
                 GainUpdate::Covariance { normalized_r, .. } => (true, normalized_r.is_some()),
