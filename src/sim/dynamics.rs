@@ -134,10 +134,11 @@ impl Dynamics {
         }
     }
 
-    /// What the law sees at state `y` from the measured state `x` (with `self.phi` its basis):
-    /// s = Bᵀ P e and Wᵀ Θᵀ Φ, in `self.s` and `self.w_theta_phi`.
-    fn track(&mut self, y: &[f64], x: &[f64]) {
+    /// What the law sees at state `y` from `self.x_meas` when `measured`, else from x itself
+    /// (with `self.phi` its basis): s = Bᵀ P e and Wᵀ Θᵀ Φ, in `self.s` and `self.w_theta_phi`.
+    fn track(&mut self, y: &[f64], measured: bool) {
         let Layout { n, m, p } = self.dims;
+        let x = if measured { &self.x_meas[..] } else { &y[..n] };
         for (e, (xm, x)) in self.e.iter_mut().zip(y[n..2 * n].iter().zip(x)) {
             *e = xm - x;
         }
@@ -218,9 +219,7 @@ impl Dynamics {
             phi_gamma_phi: c,
             w: k.w,
         };
-        let x_meas = std::mem::take(&mut self.x_meas);
-        self.track(y, &x_meas);
-        self.x_meas = x_meas;
+        self.track(y, true);
         let at = Scalar {
             s: &self.s,
             w_theta_phi: &self.w_theta_phi,
@@ -276,23 +275,16 @@ impl System for Dynamics {
         }
 
         // The law sees the measured state.
-        let x_meas = std::mem::take(&mut self.x_meas);
         match &self.noise {
             Some(noise) => {
-                let mut x_meas = x_meas;
-                for ((xm, x), v) in x_meas.iter_mut().zip(&y[..n]).zip(noise) {
+                for ((xm, x), v) in self.x_meas.iter_mut().zip(&y[..n]).zip(noise) {
                     *xm = x + v;
                 }
-                self.basis.eval(&x_meas, &mut self.phi);
-                self.track(y, &x_meas);
-                self.x_meas = x_meas;
+                self.basis.eval(&self.x_meas, &mut self.phi);
             }
-            None => {
-                self.phi.copy_from_slice(&self.phi_true);
-                self.track(y, &y[..n]);
-                self.x_meas = x_meas;
-            }
+            None => self.phi.copy_from_slice(&self.phi_true),
         }
+        self.track(y, self.noise.is_some());
         let phi = DVectorView::from_slice(&self.phi, m);
 
         // The law's error signal g and leakage c.
