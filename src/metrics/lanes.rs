@@ -3,7 +3,7 @@
 //! then handed lane by lane to a scalar recorder to finish.
 
 use super::{HighPass, Recorder};
-use crate::sim::kernel::{Block, Lanes, Mask, Watch, send_samples};
+use crate::sim::kernel::{Block, Lanes, Mask, Sym, Watch, send_samples};
 use crate::sim::{Flight, Flown, Observer, SimConfig};
 
 use super::RunMetrics;
@@ -107,7 +107,7 @@ pub struct LaneRecorder<'o, const W: usize, const N: usize, const M: usize> {
     peaks: PeakLanes<W>,
     theta: [Lanes<W>; M],
     theta_star: [Lanes<W>; M],
-    gamma: [[Lanes<W>; M]; M],
+    gamma: Sym<W, M>,
     gamma_scale: Lanes<W>,
 }
 
@@ -162,7 +162,7 @@ impl<'o, const W: usize, const N: usize, const M: usize> LaneRecorder<'o, W, N, 
             },
             theta: [z; M],
             theta_star: [z; M],
-            gamma: [[z; M]; M],
+            gamma: Sym::diagonal(z),
             gamma_scale: z,
             lanes,
         }
@@ -209,7 +209,9 @@ impl<'o, const W: usize, const N: usize, const M: usize> LaneRecorder<'o, W, N, 
             r.theta = self.theta.iter().map(|v| v.0[i]).collect();
             r.theta_star = self.theta_star.iter().map(|v| v.0[i]).collect();
             // Column-major, as the scalar simulator's matrices are.
-            r.gamma_raw = (0..M * M).map(|k| self.gamma[k % M][k / M].0[i]).collect();
+            r.gamma_raw = (0..M * M)
+                .map(|k| self.gamma.at(k % M, k / M).0[i])
+                .collect();
             let scale = self.gamma_scale.0[i];
             r.gamma = r.gamma_raw.iter().map(|g| g * scale).collect();
             out.push(r.finish(flown));
@@ -287,10 +289,9 @@ impl<const W: usize, const N: usize, const M: usize> Watch<W, N, M> for LaneReco
         for j in 0..M {
             keep(&mut self.theta[j], on, b.theta[j]);
             keep(&mut self.theta_star[j], on, b.theta_star[j]);
-            for k in 0..M {
-                keep(&mut self.gamma[j][k], on, b.gamma[j][k]);
-            }
         }
+        self.gamma
+            .for_each_with(b.gamma, |g, new| keep(g, on, *new));
         keep(&mut self.gamma_scale, on, b.gamma_scale);
         if !self.observers.is_empty() {
             send_samples(b, &mut self.observers);
@@ -322,7 +323,7 @@ impl<const W: usize, const N: usize, const M: usize> LaneRecorder<'_, W, N, M> {
         let fresh = inside.and(same.negate());
         if fresh.any() {
             for i in 0..self.lanes.len() {
-                if fresh.0[i] {
+                if fresh.get(i) {
                     self.close_segment(i);
                     let p = &mut self.peaks;
                     p.segment.0[i] = segment.0[i];
@@ -332,7 +333,7 @@ impl<const W: usize, const N: usize, const M: usize> LaneRecorder<'_, W, N, M> {
             }
         }
         for (i, r) in self.lanes.iter_mut().enumerate() {
-            if inside.0[i] {
+            if inside.get(i) {
                 r.verdict.keep(b.t, tracked.0[i], rate.0[i]);
             }
         }

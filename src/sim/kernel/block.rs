@@ -13,18 +13,18 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use super::lanes::{Lanes, Mask};
+use super::lanes::{Lanes, Mask, Sym};
 use super::watch::{Block, Watch};
 use crate::law::{AdaptiveLaw, GainSize, GainUpdate, MAX_PARAMS, Tracking};
 use crate::sim::{Command, Flight, Flown, SimConfig, Stop};
 
-/// The state a loop integrates: x, xm, Θ (M, one input) and Γ (M × M, row-major).
+/// The state a loop integrates: x, xm, Θ (M, one input) and Γ (M × M, symmetric).
 #[derive(Clone, Copy)]
 struct State<const W: usize, const N: usize, const M: usize> {
     x: [Lanes<W>; N],
     xm: [Lanes<W>; N],
     theta: [Lanes<W>; M],
-    gamma: [[Lanes<W>; M]; M],
+    gamma: Sym<W, M>,
 }
 
 impl<const W: usize, const N: usize, const M: usize> State<W, N, M> {
@@ -35,7 +35,7 @@ impl<const W: usize, const N: usize, const M: usize> State<W, N, M> {
             x: [z; N],
             xm: [z; N],
             theta: [z; M],
-            gamma: [[z; M]; M],
+            gamma: Sym::diagonal(z),
         }
     }
 
@@ -58,11 +58,7 @@ impl<const W: usize, const N: usize, const M: usize> State<W, N, M> {
         for (a, b) in self.theta.iter_mut().zip(&other.theta) {
             f(a, b);
         }
-        for (ra, rb) in self.gamma.iter_mut().zip(&other.gamma) {
-            for (a, b) in ra.iter_mut().zip(rb) {
-                f(a, b);
-            }
-        }
+        self.gamma.for_each_with(&other.gamma, f);
     }
 
     /// `other` in the lanes of `m`, self elsewhere.
@@ -81,22 +77,13 @@ impl<const W: usize, const N: usize, const M: usize> State<W, N, M> {
 
     #[inline(always)]
     fn scale_gamma(&mut self, scale: Lanes<W>) {
-        for row in self.gamma.iter_mut() {
-            for g in row.iter_mut() {
-                *g = *g * scale;
-            }
-        }
+        let g = self.gamma;
+        self.gamma.for_each_with(&g, |a, _| *a = *a * scale);
     }
 
     #[inline(always)]
     fn gamma_norm2(&self) -> Lanes<W> {
-        let mut sum = Lanes::splat(0.0);
-        for row in &self.gamma {
-            for g in row {
-                sum = g.mul_add(*g, sum);
-            }
-        }
-        sum
+        self.gamma.dot(&self.gamma)
     }
 }
 
@@ -309,7 +296,7 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         let mut gphi = [Lanes::splat(0.0); M];
         for (i, gp) in gphi.iter_mut().enumerate() {
             for j in 0..M {
-                *gp = y.gamma[i][j].mul_add(phi[j], *gp);
+                *gp = y.gamma.at(i, j).mul_add(phi[j], *gp);
             }
         }
         let scale = Self::normalizer(self.normalization_r, &phi);
@@ -321,7 +308,7 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
             for i in 0..M {
                 let mut gt = Lanes::splat(0.0);
                 for j in 0..M {
-                    gt = y.gamma[i][j].mul_add(y.theta[j], gt);
+                    gt = y.gamma.at(i, j).mul_add(y.theta[j], gt);
                 }
                 d.theta[i] = k.mul_add(gt, d.theta[i]);
             }
@@ -332,7 +319,10 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
             let k = -(held.gamma_rate * cov.eta * norm);
             for i in 0..M {
                 for j in 0..M {
-                    d.gamma[i][j] = (k * gphi[i]).mul_add(gphi[j], rate_beta * y.gamma[i][j]);
+                    if j >= i {
+                        let v = (k * gphi[i]).mul_add(gphi[j], rate_beta * y.gamma.at(i, j));
+                        d.gamma.set(i, j, v);
+                    }
                 }
             }
         }
@@ -376,13 +366,13 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         let mut g = [Lanes::splat(0.0); M];
         for (i, gi) in g.iter_mut().enumerate() {
             for j in 0..M {
-                *gi = y.gamma[i][j].mul_add(phi[j], *gi);
+                *gi = y.gamma.at(i, j).mul_add(phi[j], *gi);
             }
         }
         let mut gtg = Lanes::splat(0.0);
         for i in 0..M {
             for j in 0..M {
-                gtg = (g[i] * y.gamma[i][j]).mul_add(g[j], gtg);
+                gtg = (g[i] * y.gamma.at(i, j)).mul_add(g[j], gtg);
             }
         }
         let c = cov.eta * Self::normalizer(cov.normalized_r, &phi);
@@ -397,13 +387,12 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         }
         let phi = self.basis(x_meas);
         let mut pgp = Lanes::splat(0.0);
-        let mut gnorm2 = Lanes::splat(0.0);
         for i in 0..M {
             for j in 0..M {
-                pgp = (phi[i] * y.gamma[i][j]).mul_add(phi[j], pgp);
-                gnorm2 = y.gamma[i][j].mul_add(y.gamma[i][j], gnorm2);
+                pgp = (phi[i] * y.gamma.at(i, j)).mul_add(phi[j], pgp);
             }
         }
+        let gnorm2 = y.gamma_norm2();
         let pgp = pgp.max(Lanes::splat(0.0));
         let scale = Self::normalizer(self.normalization_r, &phi);
         let c = scale * pgp;
@@ -799,10 +788,8 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
             primary.y.x[j].0[i] = f.x0[j];
             primary.y.xm[j].0[i] = f.xm0[j];
         }
-        for j in 0..M {
-            primary.y.gamma[j][j].0[i] = f.controller.gain.gamma0;
-        }
     }
+    primary.y.gamma = Sym::diagonal(per_lane(&|f| f.controller.gain.gamma0, 0.0));
     let mut twin = primary.clone();
     let mut track = Track {
         size: per_lane(&|f| super::super::closed_loop::twin_size(f), 1.0),
@@ -834,10 +821,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
     let mut next_change = Lanes::splat(f64::NEG_INFINITY);
     let mut epochs: [Option<usize>; W] = [None; W];
     let mut theta_star = [Lanes::splat(0.0); M];
-    let mut active = Mask([false; W]);
-    for a in active.0.iter_mut().take(flights.len()) {
-        *a = true;
-    }
+    let mut active = Mask::first(flights.len());
     let mut flown: [Flown; W] = std::array::from_fn(|_| Flown::default());
     let mut stiffness_max = Lanes::splat(0.0);
     let mut substeps_max = Lanes::splat(1.0);
@@ -851,13 +835,13 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
         let mut injected = Mask::splat(false);
         if next_change.le(tl).and(active).any() {
             for (i, f) in flights.iter().enumerate() {
-                if !active.0[i] || next_change.0[i] > t {
+                if !active.get(i) || next_change.0[i] > t {
                     continue;
                 }
                 let now = f.uncertainty_epoch(t);
                 if epochs[i] != Some(now) {
                     epochs[i] = Some(now);
-                    injected.0[i] = true;
+                    injected.set(i, true);
                     let ts = f.theta_star_at(t);
                     for (j, v) in theta_star.iter_mut().enumerate() {
                         v.0[i] = ts.map_or(0.0, |m| m[(j, 0)]);
@@ -876,7 +860,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
         let r = cmd.at(tl);
         if lp.noisy {
             for (i, rng) in rngs.iter_mut().enumerate() {
-                if let (Some((std, rng)), true) = (rng, active.0[i]) {
+                if let (Some((std, rng)), true) = (rng, active.get(i)) {
                     for (v, s) in noise.iter_mut().zip(std.iter()) {
                         let z: f64 = rng.sample(StandardNormal);
                         v.0[i] = s * z;
@@ -906,7 +890,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
         });
         if k == steps {
             for (i, f) in flown.iter_mut().enumerate() {
-                if active.0[i] {
+                if active.get(i) {
                     f.t_end_s = t;
                 }
             }
@@ -915,8 +899,8 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
         // Diverged lanes were observed once more; they stop now.
         if diverged.any() {
             for (i, f) in flown.iter_mut().enumerate() {
-                if diverged.0[i] && active.0[i] {
-                    active.0[i] = false;
+                if diverged.get(i) && active.get(i) {
+                    active.set(i, false);
                     f.t_end_s = t;
                     f.stop = Stop::Diverged;
                 }
@@ -933,8 +917,8 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
         let too_stiff = active.and(n.le(Lanes::splat(cap)).negate());
         if too_stiff.any() {
             for (i, f) in flown.iter_mut().enumerate() {
-                if too_stiff.0[i] {
-                    active.0[i] = false;
+                if too_stiff.get(i) {
+                    active.set(i, false);
                     f.stop = Stop::IntegratorLimit;
                     f.t_end_s = t;
                     f.dt_needed_s = Some(limit / stiffness.0[i]);
@@ -993,16 +977,14 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
             let fire = over.and(reset_armed).and(active);
             reset_armed = reset_armed.and(fire.negate());
             if fire.any() {
+                let gc = Sym::diagonal(gamma_c);
                 for copy in [&mut primary, &mut twin] {
-                    for a in 0..M {
-                        for b in 0..M {
-                            let v = if a == b { gamma_c } else { Lanes::splat(0.0) };
-                            copy.y.gamma[a][b] = Lanes::select(fire, v, copy.y.gamma[a][b]);
-                        }
-                    }
+                    copy.y
+                        .gamma
+                        .for_each_with(&gc, |g, c| *g = Lanes::select(fire, *c, *g));
                 }
                 for (i, f) in flown.iter_mut().enumerate() {
-                    f.resets += u32::from(fire.0[i]);
+                    f.resets += u32::from(fire.get(i));
                 }
             }
         }
@@ -1010,8 +992,8 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
         let broken = primary.y.all_finite().negate().and(active);
         if broken.any() {
             for (i, f) in flown.iter_mut().enumerate() {
-                if broken.0[i] {
-                    active.0[i] = false;
+                if broken.get(i) {
+                    active.set(i, false);
                     f.stop = Stop::NonFinite;
                     f.t_end_s = t + dt;
                 }
@@ -1108,15 +1090,10 @@ fn sub_step<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw>(
                 } else {
                     free = *y;
                     // Along the chord: the root of ‖Γ_k + α ΔΓ‖ = R0 (0 on the bound).
-                    let mut a = zero;
-                    let mut b = zero;
-                    for i in 0..M {
-                        for j in 0..M {
-                            let delta = free.gamma[i][j] - before.gamma[i][j];
-                            a = delta.mul_add(delta, a);
-                            b = before.gamma[i][j].mul_add(delta, b);
-                        }
-                    }
+                    let mut delta = free.gamma;
+                    delta.for_each_with(&before.gamma, |d, b| *d = *d - *b);
+                    let a = delta.dot(&delta);
+                    let b = before.gamma.dot(&delta);
                     let c = old2 - bound2;
                     let inside = bound2.gt(old2);
                     // a = ‖ΔΓ‖² > 0 where the step raised ‖Γ‖ from inside; elsewhere the

@@ -1,6 +1,14 @@
-//! `Lanes<W>`: W numbers that move together, one a run of a block. Every operation is a loop
-//! over the lanes that the compiler turns into SIMD instructions when the calling function is
-//! compiled for them (see [`super::dispatch`]); multiply-adds are fused.
+//! `Lanes<W>`: W numbers that move together, one a run of a block; multiply-adds are fused.
+//!
+//! A block of 4 lanes is AVX2's ([`super::run`] flies 4 lanes only in code compiled for AVX2
+//! and FMA, after it found them on the machine): its operations are written as AVX2
+//! instructions, one a lane vector, so that a large kernel stays vectorized whatever the
+//! compiler's vectorizer decides (left to it, a kernel of 18 state vectors came out partly in
+//! 2-lane and scalar instructions). Other widths are loops over the lanes that the compiler
+//! turns into SIMD instructions, and every width rounds the same: the same IEEE operations,
+//! and `max`/`min` as `f64::max`/`f64::min` (the number where the other is NaN).
+//!
+//! The types are the crate's own, so no code but a kernel's holds 4 lanes.
 
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
 
@@ -9,9 +17,10 @@ use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
 #[repr(transparent)]
 pub struct Lanes<const W: usize>(pub [f64; W]);
 
-/// W lanes of a condition.
+/// W lanes of a condition, each all ones or all zeros: the form a vector compare gives and a
+/// blend takes, so that a mask kept in memory needs no conversion.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Mask<const W: usize>(pub [bool; W]);
+pub struct Mask<const W: usize>([u64; W]);
 
 macro_rules! each {
     ($w:ident, |$i:ident| $e:expr) => {{
@@ -25,6 +34,74 @@ macro_rules! each {
     }};
 }
 
+/// AVX2 and FMA forms of the operations on 4 lanes. Each function must only be called where
+/// W = 4, in a kernel that [`super::run`] entered after it found AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    pub use std::arch::x86_64::*;
+
+    use super::{Lanes, Mask};
+
+    #[inline(always)]
+    pub fn v<const W: usize>(a: Lanes<W>) -> __m256d {
+        debug_assert_eq!(W, 4);
+        // SAFETY: W = 4 f64 are read; the caller runs where AVX is (module doc).
+        unsafe { _mm256_loadu_pd(a.0.as_ptr()) }
+    }
+
+    #[inline(always)]
+    pub fn lanes<const W: usize>(v: __m256d) -> Lanes<W> {
+        let mut out = [0.0; W];
+        // SAFETY: as above, 4 f64 written.
+        unsafe { _mm256_storeu_pd(out.as_mut_ptr(), v) };
+        Lanes(out)
+    }
+
+    #[inline(always)]
+    pub fn vm<const W: usize>(a: Mask<W>) -> __m256d {
+        // SAFETY: as above; a mask lane is 64 bits.
+        unsafe { _mm256_loadu_pd(a.0.as_ptr().cast()) }
+    }
+
+    #[inline(always)]
+    pub fn mask<const W: usize>(v: __m256d) -> Mask<W> {
+        let mut out = [0u64; W];
+        // SAFETY: as above.
+        unsafe { _mm256_storeu_pd(out.as_mut_ptr().cast(), v) };
+        Mask(out)
+    }
+
+    /// `f64::max` lane by lane: the number where the other is NaN.
+    #[inline(always)]
+    pub fn max(a: __m256d, b: __m256d) -> __m256d {
+        // SAFETY: the caller runs where AVX is.
+        unsafe { _mm256_blendv_pd(_mm256_max_pd(b, a), b, _mm256_cmp_pd(a, a, _CMP_UNORD_Q)) }
+    }
+
+    /// `f64::min` lane by lane.
+    #[inline(always)]
+    pub fn min(a: __m256d, b: __m256d) -> __m256d {
+        // SAFETY: as above.
+        unsafe { _mm256_blendv_pd(_mm256_min_pd(b, a), b, _mm256_cmp_pd(a, a, _CMP_UNORD_Q)) }
+    }
+}
+
+/// Returns `$e`, computed with [`avx2`]'s functions and intrinsics, where the block has 4
+/// lanes (on x86-64); falls through to the lane loop below it elsewhere.
+macro_rules! avx2 {
+    ($w:ident, $e:expr) => {
+        #[cfg(target_arch = "x86_64")]
+        if $w == 4 {
+            #[allow(unused_unsafe)]
+            // SAFETY: 4 lanes fly only where AVX2 and FMA are (module doc).
+            return unsafe {
+                use avx2::*;
+                $e
+            };
+        }
+    };
+}
+
 impl<const W: usize> Lanes<W> {
     #[inline(always)]
     pub fn splat(v: f64) -> Self {
@@ -34,11 +111,13 @@ impl<const W: usize> Lanes<W> {
     /// self · a + b, fused.
     #[inline(always)]
     pub fn mul_add(self, a: Self, b: Self) -> Self {
+        avx2!(W, lanes(_mm256_fmadd_pd(v(self), v(a), v(b))));
         Lanes(each!(W, |i| self.0[i].mul_add(a.0[i], b.0[i])))
     }
 
     #[inline(always)]
     pub fn sqrt(self) -> Self {
+        avx2!(W, lanes(_mm256_sqrt_pd(v(self))));
         Lanes(each!(W, |i| self.0[i].sqrt()))
     }
 
@@ -49,17 +128,20 @@ impl<const W: usize> Lanes<W> {
 
     #[inline(always)]
     pub fn max(self, o: Self) -> Self {
+        avx2!(W, lanes(max(v(self), v(o))));
         Lanes(each!(W, |i| self.0[i].max(o.0[i])))
     }
 
     #[inline(always)]
     pub fn min(self, o: Self) -> Self {
+        avx2!(W, lanes(min(v(self), v(o))));
         Lanes(each!(W, |i| self.0[i].min(o.0[i])))
     }
 
     /// 1 / self.
     #[inline(always)]
     pub fn recip(self) -> Self {
+        avx2!(W, lanes(_mm256_div_pd(_mm256_set1_pd(1.0), v(self))));
         Lanes(each!(W, |i| 1.0 / self.0[i]))
     }
 
@@ -75,66 +157,180 @@ impl<const W: usize> Lanes<W> {
 
     #[inline(always)]
     pub fn equals(self, o: Self) -> Mask<W> {
-        Mask(each!(W, |i| self.0[i] == o.0[i]))
+        avx2!(W, mask(_mm256_cmp_pd(v(self), v(o), _CMP_EQ_OQ)));
+        Mask(each!(W, |i| bits(self.0[i] == o.0[i])))
     }
 
     #[inline(always)]
     pub fn lt(self, o: Self) -> Mask<W> {
-        Mask(each!(W, |i| self.0[i] < o.0[i]))
+        avx2!(W, mask(_mm256_cmp_pd(v(self), v(o), _CMP_LT_OQ)));
+        Mask(each!(W, |i| bits(self.0[i] < o.0[i])))
     }
 
     #[inline(always)]
     pub fn gt(self, o: Self) -> Mask<W> {
-        Mask(each!(W, |i| self.0[i] > o.0[i]))
+        avx2!(W, mask(_mm256_cmp_pd(v(self), v(o), _CMP_GT_OQ)));
+        Mask(each!(W, |i| bits(self.0[i] > o.0[i])))
     }
 
     #[inline(always)]
     pub fn le(self, o: Self) -> Mask<W> {
-        Mask(each!(W, |i| self.0[i] <= o.0[i]))
+        avx2!(W, mask(_mm256_cmp_pd(v(self), v(o), _CMP_LE_OQ)));
+        Mask(each!(W, |i| bits(self.0[i] <= o.0[i])))
     }
 
     #[inline(always)]
     pub fn is_finite(self) -> Mask<W> {
-        Mask(each!(W, |i| self.0[i].is_finite()))
+        avx2!(
+            W,
+            mask(_mm256_cmp_pd(
+                v(self.abs()),
+                _mm256_set1_pd(f64::INFINITY),
+                _CMP_LT_OQ
+            ))
+        );
+        Mask(each!(W, |i| bits(self.0[i].is_finite())))
     }
 
     /// `a` where the mask holds, `b` elsewhere.
     #[inline(always)]
     pub fn select(m: Mask<W>, a: Self, b: Self) -> Self {
-        Lanes(each!(W, |i| if m.0[i] { a.0[i] } else { b.0[i] }))
+        avx2!(W, lanes(_mm256_blendv_pd(v(b), v(a), vm(m))));
+        Lanes(each!(W, |i| if m.0[i] != 0 { a.0[i] } else { b.0[i] }))
     }
+}
+
+/// A lane's condition as a mask lane.
+#[inline(always)]
+const fn bits(v: bool) -> u64 {
+    if v { u64::MAX } else { 0 }
 }
 
 impl<const W: usize> Mask<W> {
     #[inline(always)]
     pub fn splat(v: bool) -> Self {
-        Mask([v; W])
+        Mask([bits(v); W])
+    }
+
+    /// Lane `i`'s condition.
+    #[inline(always)]
+    pub fn get(self, i: usize) -> bool {
+        self.0[i] != 0
+    }
+
+    #[inline(always)]
+    pub fn set(&mut self, i: usize, v: bool) {
+        self.0[i] = bits(v);
+    }
+
+    /// The first `n` lanes.
+    #[inline(always)]
+    pub fn first(n: usize) -> Self {
+        Mask(each!(W, |i| bits(i < n)))
     }
 
     #[inline(always)]
     pub fn and(self, o: Self) -> Self {
+        avx2!(W, mask(_mm256_and_pd(vm(self), vm(o))));
         Mask(each!(W, |i| self.0[i] & o.0[i]))
     }
 
     #[inline(always)]
     pub fn or(self, o: Self) -> Self {
+        avx2!(W, mask(_mm256_or_pd(vm(self), vm(o))));
         Mask(each!(W, |i| self.0[i] | o.0[i]))
     }
 
     #[inline(always)]
     pub fn negate(self) -> Self {
+        avx2!(
+            W,
+            mask(_mm256_xor_pd(
+                vm(self),
+                _mm256_castsi256_pd(_mm256_set1_epi64x(-1))
+            ))
+        );
         Mask(each!(W, |i| !self.0[i]))
     }
 
     #[inline(always)]
     pub fn any(self) -> bool {
+        avx2!(W, _mm256_movemask_pd(vm(self)) != 0);
         // Without the early exit of `Iterator::any`, a reduction the compiler vectorizes.
-        self.0.iter().fold(false, |a, b| a | *b)
+        self.0.iter().fold(0, |a, b| a | *b) != 0
     }
 
     #[inline(always)]
     pub fn all(self) -> bool {
-        self.0.iter().fold(true, |a, b| a & *b)
+        avx2!(W, _mm256_movemask_pd(vm(self)) == 0b1111);
+        self.0.iter().fold(u64::MAX, |a, b| a & *b) != 0
+    }
+}
+
+/// A symmetric M × M matrix of lanes (the gain Γ, M ≤ 4): only its upper triangle is kept
+/// and integrated, row by row in one flat array, which leaves fewer numbers to hold in
+/// registers; it reads whole.
+#[derive(Clone, Copy, Debug)]
+pub struct Sym<const W: usize, const M: usize>([Lanes<W>; 10]);
+
+impl<const W: usize, const M: usize> Sym<W, M> {
+    /// Entries kept.
+    const LEN: usize = M * (M + 1) / 2;
+
+    /// Where entry (i, j), i ≤ j, is kept.
+    #[inline(always)]
+    const fn index(i: usize, j: usize) -> usize {
+        let (a, b) = if i <= j { (i, j) } else { (j, i) };
+        // Row a starts after the a rows above it, of M, M - 1, ... entries.
+        a * M - (a * a - a) / 2 + (b - a)
+    }
+
+    /// v I.
+    #[inline(always)]
+    pub fn diagonal(v: Lanes<W>) -> Self {
+        let mut s = Sym([Lanes::splat(0.0); 10]);
+        for i in 0..M {
+            s.0[Self::index(i, i)] = v;
+        }
+        s
+    }
+
+    /// Entry (i, j), either side of the diagonal.
+    #[inline(always)]
+    pub fn at(&self, i: usize, j: usize) -> Lanes<W> {
+        self.0[Self::index(i, j)]
+    }
+
+    /// Sets entries (i, j) and (j, i).
+    #[inline(always)]
+    pub fn set(&mut self, i: usize, j: usize, v: Lanes<W>) {
+        self.0[Self::index(i, j)] = v;
+    }
+
+    /// Calls `f` on each kept entry and the same entry of `other`.
+    #[inline(always)]
+    pub fn for_each_with(&mut self, other: &Self, mut f: impl FnMut(&mut Lanes<W>, &Lanes<W>)) {
+        for k in 0..Self::LEN {
+            f(&mut self.0[k], &other.0[k]);
+        }
+    }
+
+    /// ⟨self, other⟩ = Σ_ij self_ij other_ij, the Frobenius inner product: each entry off
+    /// the diagonal counts twice.
+    #[inline(always)]
+    pub fn dot(&self, other: &Self) -> Lanes<W> {
+        let (mut diagonal, mut off) = (Lanes::splat(0.0), Lanes::splat(0.0));
+        for i in 0..M {
+            for j in 0..M {
+                let k = Self::index(i, j);
+                if j == i {
+                    diagonal = self.0[k].mul_add(other.0[k], diagonal);
+                } else if j > i {
+                    off = self.0[k].mul_add(other.0[k], off);
+                }
+            }
+        }
+        Lanes::splat(2.0).mul_add(off, diagonal)
     }
 }
 
@@ -165,6 +361,7 @@ impl<const W: usize> Add for Lanes<W> {
     type Output = Self;
     #[inline(always)]
     fn add(self, o: Self) -> Self {
+        avx2!(W, lanes(_mm256_add_pd(v(self), v(o))));
         Lanes(each!(W, |i| self.0[i] + o.0[i]))
     }
 }
@@ -180,6 +377,7 @@ impl<const W: usize> Sub for Lanes<W> {
     type Output = Self;
     #[inline(always)]
     fn sub(self, o: Self) -> Self {
+        avx2!(W, lanes(_mm256_sub_pd(v(self), v(o))));
         Lanes(each!(W, |i| self.0[i] - o.0[i]))
     }
 }
@@ -188,6 +386,7 @@ impl<const W: usize> Div for Lanes<W> {
     type Output = Self;
     #[inline(always)]
     fn div(self, o: Self) -> Self {
+        avx2!(W, lanes(_mm256_div_pd(v(self), v(o))));
         Lanes(each!(W, |i| self.0[i] / o.0[i]))
     }
 }
@@ -196,6 +395,7 @@ impl<const W: usize> Mul for Lanes<W> {
     type Output = Self;
     #[inline(always)]
     fn mul(self, o: Self) -> Self {
+        avx2!(W, lanes(_mm256_mul_pd(v(self), v(o))));
         Lanes(each!(W, |i| self.0[i] * o.0[i]))
     }
 }
@@ -227,15 +427,148 @@ mod tests {
     use super::*;
 
     #[test]
+    fn sym_keeps_the_upper_triangle_and_reads_whole() {
+        let mut s = Sym::<2, 4>::diagonal(Lanes::splat(1.0));
+        let mut seen = std::collections::BTreeSet::new();
+        for i in 0..4 {
+            for j in i..4 {
+                assert!(
+                    seen.insert(Sym::<2, 4>::index(i, j)),
+                    "({i}, {j}) shares a slot"
+                );
+                assert_eq!(Sym::<2, 4>::index(i, j), Sym::<2, 4>::index(j, i));
+            }
+        }
+        assert_eq!(
+            seen.into_iter().collect::<Vec<_>>(),
+            (0..10).collect::<Vec<_>>()
+        );
+        s.set(2, 1, Lanes::splat(3.0));
+        assert_eq!(s.at(1, 2), Lanes::splat(3.0));
+        // ‖I + 3 (e1 e2ᵀ + e2 e1ᵀ)‖² = 4 + 2 · 9.
+        assert_eq!(s.dot(&s), Lanes::splat(22.0));
+    }
+
+    #[test]
     fn lanes_compute_lane_by_lane() {
-        let a = Lanes([1.0, -2.0, 3.0, 4.0]);
+        let (a, c) = (Lanes([1.0, -2.0]), Lanes([3.0, 4.0]));
         let b = Lanes::splat(2.0);
-        assert_eq!((a * b + b).0, [4.0, -2.0, 8.0, 10.0]);
+        assert_eq!((a * b + b).0, [4.0, -2.0]);
         assert_eq!(a.mul_add(b, b), a * b + b);
-        assert_eq!(a.abs().max(b).0, [2.0, 2.0, 3.0, 4.0]);
-        let m = a.gt(b);
-        assert_eq!(m.0, [false, false, true, true]);
-        assert_eq!(Lanes::select(m, a, -a).0, [-1.0, 2.0, 3.0, 4.0]);
-        assert!(m.any() && !m.and(m.negate()).any());
+        assert_eq!(a.abs().max(b).0, [2.0, 2.0]);
+        let m = c.gt(a.abs().max(b));
+        assert_eq!([m.get(0), m.get(1)], [true, true]);
+        let m = a.gt(Lanes::splat(0.0));
+        assert_eq!([m.get(0), m.get(1)], [true, false]);
+        assert_eq!(Lanes::select(m, a, -a).0, [1.0, 2.0]);
+        assert!(m.any() && !m.all() && !m.and(m.negate()).any());
+    }
+
+    /// Blocks of 4 lanes run AVX2 instructions; every operation must give what the lane loop
+    /// of the other widths gives, bit for bit, on every kind of number.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn four_lanes_round_as_the_lane_loop() {
+        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
+            return;
+        }
+        // SAFETY: the machine has AVX2 and FMA.
+        unsafe { check_four_lanes() }
+    }
+
+    /// An operation lane by lane: of a, b, c and whether a < b.
+    #[cfg(target_arch = "x86_64")]
+    type LaneOp = fn(f64, f64, f64, bool) -> f64;
+
+    /// A condition lane by lane.
+    #[cfg(target_arch = "x86_64")]
+    type LaneTest = fn(f64, f64) -> bool;
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn check_four_lanes() {
+        let values = [
+            0.0,
+            -0.0,
+            1.5,
+            -2.25,
+            1e-310,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+        ];
+        let same = |x: f64, y: f64| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
+        for (k, &x) in values.iter().enumerate() {
+            let a = Lanes([
+                x,
+                values[(k + 1) % 9],
+                values[(k + 3) % 9],
+                values[(k + 7) % 9],
+            ]);
+            for &y in &values {
+                let b = Lanes([y, values[(k + 2) % 9], y, values[(k + 5) % 9]]);
+                let c = Lanes::splat(values[(k + 4) % 9]);
+                let m = a.lt(b);
+                let lanewise: [(&str, Lanes<4>, LaneOp); 11] = [
+                    ("mul_add", a.mul_add(b, c), |x, y, z, _| x.mul_add(y, z)),
+                    ("add", a + b, |x, y, _, _| x + y),
+                    ("sub", a - b, |x, y, _, _| x - y),
+                    ("mul", a * b, |x, y, _, _| x * y),
+                    ("div", a / b, |x, y, _, _| x / y),
+                    ("max", a.max(b), |x, y, _, _| x.max(y)),
+                    ("min", a.min(b), |x, y, _, _| x.min(y)),
+                    ("sqrt", a.sqrt(), |x, _, _, _| x.sqrt()),
+                    ("recip", a.recip(), |x, _, _, _| 1.0 / x),
+                    (
+                        "select",
+                        Lanes::select(m, a, b),
+                        |x, y, _, m| if m { x } else { y },
+                    ),
+                    ("abs", a.abs(), |x, _, _, _| x.abs()),
+                ];
+                for (name, got, f) in lanewise {
+                    for i in 0..4 {
+                        let want = f(a.0[i], b.0[i], c.0[i], a.0[i] < b.0[i]);
+                        assert!(
+                            same(got.0[i], want),
+                            "{name}({}, {}, {}): {} against {want}",
+                            a.0[i],
+                            b.0[i],
+                            c.0[i],
+                            got.0[i]
+                        );
+                    }
+                }
+                let masks: [(&str, Mask<4>, LaneTest); 5] = [
+                    ("lt", a.lt(b), |x, y| x < y),
+                    ("gt", a.gt(b), |x, y| x > y),
+                    ("le", a.le(b), |x, y| x <= y),
+                    ("equals", a.equals(b), |x, y| x == y),
+                    ("is_finite", a.is_finite(), |x, _| x.is_finite()),
+                ];
+                for (name, got, f) in masks {
+                    for i in 0..4 {
+                        assert_eq!(
+                            got.get(i),
+                            f(a.0[i], b.0[i]),
+                            "{name}({}, {})",
+                            a.0[i],
+                            b.0[i]
+                        );
+                    }
+                    let bits: [bool; 4] = std::array::from_fn(|i| got.get(i));
+                    assert_eq!(got.any(), bits.iter().any(|b| *b), "{name}: any");
+                    assert_eq!(got.all(), bits.iter().all(|b| *b), "{name}: all");
+                    let n = got.negate();
+                    assert!((0..4).all(|i| n.get(i) != got.get(i)), "{name}: negate");
+                    let (and, or) = (got.and(m), got.or(m));
+                    for i in 0..4 {
+                        assert_eq!(and.get(i), got.get(i) && m.get(i), "{name}: and");
+                        assert_eq!(or.get(i), got.get(i) || m.get(i), "{name}: or");
+                    }
+                }
+            }
+        }
     }
 }

@@ -9,9 +9,9 @@ mod block;
 mod lanes;
 mod watch;
 
-pub use block::fly;
-pub use lanes::{Lanes, Mask};
-pub use watch::{Block, Watch, send_samples};
+pub(crate) use block::fly;
+pub(crate) use lanes::{Lanes, Mask, Sym};
+pub(crate) use watch::{Block, Watch, send_samples};
 
 use super::Flight;
 use crate::law::GainUpdate;
@@ -136,50 +136,50 @@ pub fn compatible(a: &Flight, b: &Flight) -> bool {
 
 /// Work for a block of the paper's size: flies it (with [`fly`]) for a block width W and M
 /// basis functions, in code compiled for the instruction set [`run`] picked.
-pub trait Job {
+pub(crate) trait Job {
     type Output;
     /// Must be `#[inline(always)]`, so that its body is compiled for the instruction set.
     fn fly<const W: usize, const M: usize>(self) -> Self::Output;
 }
 
 /// Runs `job` compiled for `isa` (which must be this machine's or narrower), with M = 4
-/// basis functions (the state and a bias) when `bias`, else 3.
-pub fn run<J: Job>(isa: Isa, bias: bool, job: J) -> J::Output {
-    match isa {
+/// basis functions (the state and a bias) when `bias`, else 3. Each width and size is a
+/// function of its own: one function holding two kernels optimizes each worse (it ran the
+/// 3-basis kernel at 0.7x the speed of the kernel alone).
+pub(crate) fn run<J: Job>(isa: Isa, bias: bool, job: J) -> J::Output {
+    match (isa, bias) {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Isa::widest` found these features on this machine.
-        Isa::Avx512 => unsafe { run_avx512(bias, job) },
+        (Isa::Avx512, true) => unsafe { run_avx512::<J, 4>(job) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        Isa::Avx2 => unsafe { run_avx2(bias, job) },
-        _ => run_portable(bias, job),
+        (Isa::Avx512, false) => unsafe { run_avx512::<J, 3>(job) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        (Isa::Avx2, true) => unsafe { run_avx2::<J, 4>(job) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        (Isa::Avx2, false) => unsafe { run_avx2::<J, 3>(job) },
+        (_, true) => run_portable::<J, 4>(job),
+        (_, false) => run_portable::<J, 3>(job),
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
-unsafe fn run_avx512<J: Job>(bias: bool, job: J) -> J::Output {
-    if bias {
-        job.fly::<8, 4>()
-    } else {
-        job.fly::<8, 3>()
-    }
+#[inline(never)]
+unsafe fn run_avx512<J: Job, const M: usize>(job: J) -> J::Output {
+    job.fly::<8, M>()
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2<J: Job>(bias: bool, job: J) -> J::Output {
-    if bias {
-        job.fly::<4, 4>()
-    } else {
-        job.fly::<4, 3>()
-    }
+#[inline(never)]
+unsafe fn run_avx2<J: Job, const M: usize>(job: J) -> J::Output {
+    job.fly::<4, M>()
 }
 
-fn run_portable<J: Job>(bias: bool, job: J) -> J::Output {
-    if bias {
-        job.fly::<2, 4>()
-    } else {
-        job.fly::<2, 3>()
-    }
+#[inline(never)]
+fn run_portable<J: Job, const M: usize>(job: J) -> J::Output {
+    job.fly::<2, M>()
 }

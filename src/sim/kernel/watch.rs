@@ -1,7 +1,7 @@
 //! What the kernel shows of a block at every sample, and who looks: the metrics of every lane
 //! at once ([`crate::metrics`]'s lane recorder), and scalar [`Observer`]s, one a lane.
 
-use super::lanes::{Lanes, Mask};
+use super::lanes::{Lanes, Mask, Sym};
 use crate::sim::{Observer, Sample};
 
 /// A block at one sample time t_k, every lane at once (the [`Sample`] of each lane).
@@ -17,8 +17,8 @@ pub struct Block<'a, const W: usize, const N: usize, const M: usize> {
     /// Control the plant receives over the step, u(t_k - td).
     pub u_plant: Lanes<W>,
     pub theta: &'a [Lanes<W>; M],
-    /// Γ before normalization, row-major.
-    pub gamma: &'a [[Lanes<W>; M]; M],
+    /// Γ before normalization.
+    pub gamma: &'a Sym<W, M>,
     /// Factor the law applies to Γ: 1 / (1 + Φᵀ R Φ) with gain normalization, else 1.
     pub gamma_scale: Lanes<W>,
     /// Θ* in effect (zero before the uncertainty's onset).
@@ -54,7 +54,7 @@ pub fn send_samples<const W: usize, const N: usize, const M: usize>(
     observers: &mut [&mut dyn Observer],
 ) {
     for (i, observer) in observers.iter_mut().enumerate() {
-        if !b.active.0[i] {
+        if !b.active.get(i) {
             continue;
         }
         let x: [f64; N] = std::array::from_fn(|j| b.x[j].0[i]);
@@ -63,7 +63,7 @@ pub fn send_samples<const W: usize, const N: usize, const M: usize>(
         let theta_star: [f64; M] = std::array::from_fn(|j| b.theta_star[j].0[i]);
         // Column-major, as the scalar simulator's matrices are.
         let gamma: [[f64; M]; M] = std::array::from_fn(|c| {
-            let column: [f64; M] = std::array::from_fn(|r| b.gamma[r][c].0[i]);
+            let column: [f64; M] = std::array::from_fn(|r| b.gamma.at(r, c).0[i]);
             column
         });
         observer.observe(&Sample {
@@ -78,7 +78,7 @@ pub fn send_samples<const W: usize, const N: usize, const M: usize>(
             gamma_scale: b.gamma_scale.0[i],
             theta_star: &theta_star,
             twin_growth: b.twin_growth(i),
-            twin_injected: b.twin_injected.0[i],
+            twin_injected: b.twin_injected.get(i),
             stiffness: b.stiffness.0[i],
         });
     }
