@@ -77,8 +77,7 @@ impl<const W: usize, const N: usize, const M: usize> State<W, N, M> {
 
     #[inline(always)]
     fn scale_gamma(&mut self, scale: Lanes<W>) {
-        let g = self.gamma;
-        self.gamma.for_each_with(&g, |a, _| *a = *a * scale);
+        self.gamma.for_each(|g| *g = *g * scale);
     }
 
     #[inline(always)]

@@ -288,6 +288,7 @@ impl<const W: usize, const M: usize> Sym<W, M> {
     /// v I.
     #[inline(always)]
     pub fn diagonal(v: Lanes<W>) -> Self {
+        const { assert!(M <= 4, "a Sym holds at most 4 x 4") };
         let mut s = Sym([Lanes::splat(0.0); 10]);
         for i in 0..M {
             s.0[Self::index(i, i)] = v;
@@ -305,6 +306,14 @@ impl<const W: usize, const M: usize> Sym<W, M> {
     #[inline(always)]
     pub fn set(&mut self, i: usize, j: usize, v: Lanes<W>) {
         self.0[Self::index(i, j)] = v;
+    }
+
+    /// Calls `f` on each kept entry.
+    #[inline(always)]
+    pub fn for_each(&mut self, mut f: impl FnMut(&mut Lanes<W>)) {
+        for k in 0..Self::LEN {
+            f(&mut self.0[k]);
+        }
     }
 
     /// Calls `f` on each kept entry and the same entry of `other`.
