@@ -7,7 +7,7 @@
 //! on how stiff it makes the loop. Its parameters are a list ([`Param`]) from which the CLI's
 //! flags and the campaign files' keys are made.
 
-use std::ops::{Add, Mul, Neg, Sub};
+use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use super::LawError;
 use crate::metrics::RunMetrics;
@@ -17,26 +17,64 @@ use crate::sim::{Flight, Observer, SimConfig};
 /// The most parameters a law may have.
 pub const MAX_PARAMS: usize = 4;
 
-/// The numbers a law computes with: `f64` in the scalar simulator, a block's lanes in the
-/// kernel. Only operations that round the same in both.
+/// The numbers a law and a gain adjustment compute with: `f64` in the scalar simulator, a
+/// block's lanes in the kernel. Only operations that round the same in both (IEEE
+/// operations, no fused multiply-add), so that both paths get the same bits from them.
 pub trait Real:
     Copy
     + Add<Output = Self>
     + Sub<Output = Self>
     + Mul<Output = Self>
+    + Div<Output = Self>
     + Neg<Output = Self>
     + Send
     + Sync
     + 'static
 {
+    /// A condition on each number: `bool` for `f64`, a mask for lanes.
+    type Cond: Cond;
     fn splat(v: f64) -> Self;
     fn abs(self) -> Self;
     fn sqrt(self) -> Self;
+    /// `f64::max`: the number where the other is NaN.
     fn max(self, other: Self) -> Self;
     fn min(self, other: Self) -> Self;
+    fn gt(self, other: Self) -> Self::Cond;
+    fn le(self, other: Self) -> Self::Cond;
+    /// `a` where `c` holds, `b` elsewhere.
+    fn select(c: Self::Cond, a: Self, b: Self) -> Self;
+}
+
+/// A condition on each number of a [`Real`].
+pub trait Cond: Copy + Send + Sync + 'static {
+    fn and(self, other: Self) -> Self;
+    fn or(self, other: Self) -> Self;
+    fn not(self) -> Self;
+    /// Whether it holds anywhere.
+    fn any(self) -> bool;
+}
+
+impl Cond for bool {
+    #[inline(always)]
+    fn and(self, other: Self) -> Self {
+        self && other
+    }
+    #[inline(always)]
+    fn or(self, other: Self) -> Self {
+        self || other
+    }
+    #[inline(always)]
+    fn not(self) -> Self {
+        !self
+    }
+    #[inline(always)]
+    fn any(self) -> bool {
+        self
+    }
 }
 
 impl Real for f64 {
+    type Cond = bool;
     #[inline(always)]
     fn splat(v: f64) -> Self {
         v
@@ -56,6 +94,18 @@ impl Real for f64 {
     #[inline(always)]
     fn min(self, other: Self) -> Self {
         f64::min(self, other)
+    }
+    #[inline(always)]
+    fn gt(self, other: Self) -> bool {
+        self > other
+    }
+    #[inline(always)]
+    fn le(self, other: Self) -> bool {
+        self <= other
+    }
+    #[inline(always)]
+    fn select(c: bool, a: Self, b: Self) -> Self {
+        if c { a } else { b }
     }
 }
 

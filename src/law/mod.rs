@@ -15,11 +15,12 @@
 //! [`LAWS`]; its parameters make the CLI's flags and the campaign files' keys.
 //!
 //! The gain Γ is set apart in [`Gain`]: fixed, covariance-adjusted (eq. 12) with optional
-//! projection (38), normalization of the update (39) and reset (40), or normalized (41, 42).
+//! projection (38), normalization of the update (39) and reset (40), or normalized (41, 42);
+//! each adjustment is a unit of its own in `gain/`, as each law is.
 
 mod adaptive;
 mod e_mod;
-mod gain;
+pub mod gain;
 mod mrac;
 mod none;
 mod ocm;
@@ -27,11 +28,12 @@ mod preset;
 mod sigma_mod;
 mod spec;
 
+pub use adaptive::Cond;
 pub use adaptive::{
     AdaptiveLaw, GainSize, Law, LawDef, MAX_PARAMS, Param, Real, Rule, Scalar, Tracking,
 };
 pub use e_mod::EMod;
-pub use gain::{Gain, GainUpdate, Reset};
+pub use gain::{Covariance, Gain, GainUpdate, Reset, covariance, normalization, projection, reset};
 pub use mrac::Mrac;
 pub use none::NoAdaptation;
 pub use ocm::Ocm;
@@ -93,11 +95,12 @@ impl Controller {
     /// outside the paper's theory.
     pub fn validate(&self, model: &Model) -> Result<Vec<String>, LawError> {
         self.law.validate()?;
-        self.gain.validate()?;
-        self.gain.validate_projection(model.plant.m())?;
+        self.gain.validate(Some(model.plant.m()))?;
         let design = &model.design;
         let mut warnings = Vec::new();
-        if let (GainUpdate::Covariance { eta, .. }, true) = (self.gain.update, self.law.adapts()) {
+        if let (Some(Covariance { eta, .. }), true) =
+            (self.gain.covariance_update(), self.law.adapts())
+        {
             let nu = self.law.ocm_nu().unwrap_or(0.0);
             let bound = nu * design.lambda_min_c();
             if eta >= bound {
@@ -118,14 +121,6 @@ impl Controller {
     }
 }
 
-fn non_negative(name: &'static str, value: f64) -> Result<(), LawError> {
-    Rule::NonNegative.check(name, value)
-}
-
-fn positive(name: &'static str, value: f64) -> Result<(), LawError> {
-    Rule::Positive.check(name, value)
-}
-
 impl std::fmt::Display for Controller {
     /// A one-line description: `ocm (nu 0.2), covariance gain (gamma 3000, eta 0.4, beta 0)`.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -135,11 +130,11 @@ impl std::fmt::Display for Controller {
         }
         let g = &self.gain;
         write!(f, ", {} gain (gamma {}", g.kind(), g.gamma0)?;
-        if let GainUpdate::Covariance {
+        if let Some(Covariance {
             beta,
             eta,
             normalized_r,
-        } = g.update
+        }) = g.covariance_update()
         {
             write!(f, ", eta {eta}, beta {beta}")?;
             if let Some(r) = normalized_r {

@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 use serde::Deserialize;
 
 use super::{
-    Controller, Gain, GainUpdate, Law, LawError, NoAdaptation, Reset, law_named, law_names,
-    law_params, preset,
+    Controller, Covariance, Gain, GainUpdate, Law, LawError, NoAdaptation, Reset, law_named,
+    law_names, law_params, preset,
 };
 
 /// The paper's values, used when a spec switches to a law or gain without giving them (a
@@ -196,17 +196,17 @@ impl GainSpec {
         only("projection_r0", self.projection_r0, "covariance")?;
         only("reset_threshold", self.reset_threshold, "covariance")?;
         only("gamma_c", self.gamma_c, "covariance")?;
-        if let GainUpdate::Covariance {
+        if let Some(Covariance {
             beta,
             eta,
             normalized_r,
-        } = gain.update
+        }) = gain.covariance_update()
         {
-            gain.update = GainUpdate::Covariance {
+            gain.update = GainUpdate::Covariance(Covariance {
                 beta: self.beta.unwrap_or(beta),
                 eta: self.eta.unwrap_or(eta),
                 normalized_r: self.norm_r.or(normalized_r),
-            };
+            });
         } else if self.norm_r.is_some() {
             gain.normalization_r = self.norm_r;
         }

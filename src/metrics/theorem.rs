@@ -10,7 +10,7 @@
 
 use nalgebra::DMatrix;
 
-use crate::law::GainUpdate;
+use crate::law::Covariance;
 use crate::sim::Flight;
 
 /// What the bound needs, or why the theorem does not cover a flight.
@@ -38,7 +38,7 @@ impl Theorem {
         let Some(nu) = flight.controller.law.ocm_nu() else {
             return Err("not the ocm law");
         };
-        let GainUpdate::Covariance { eta, beta, .. } = gain.update else {
+        let Some(Covariance { eta, beta, .. }) = gain.covariance_update() else {
             return Err("not a covariance gain");
         };
         let d = &flight.model.design;

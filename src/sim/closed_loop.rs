@@ -25,7 +25,8 @@ use rand_distr::StandardNormal;
 
 use super::dynamics::{Dynamics, Layout};
 use super::{DelayLine, Flight, Flown, Observer, Sample, SimConfig, Stepper, Stop};
-use crate::law::Controller;
+use crate::law::gain::{inner, norm2};
+use crate::law::{Controller, normalization, projection, reset};
 
 /// The twin's distance when injected, relative to the flight's size (see [`flight_scale`]).
 pub(crate) const TWIN_DISTANCE: f64 = 1e-6;
@@ -173,7 +174,8 @@ impl Loop {
     }
 
     fn gamma_norm2(&self) -> f64 {
-        self.gamma().iter().map(|g| g * g).sum()
+        let (g, m) = (self.gamma(), self.dyn_.dims.m);
+        norm2(|i, j| g[i + j * m], m)
     }
 
     /// One sub-step under projection (eq. 38): Γ̇ is the covariance update while ‖Γ‖ < R0 or
@@ -192,42 +194,33 @@ impl Loop {
         let g0 = self.dyn_.dims.gamma();
         self.before.clone_from(&self.y);
         self.integrate(t, h, 1.0);
-        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
+        let m = self.dyn_.dims.m;
         let (old, new) = (&self.before[g0..], &self.y[g0..]);
-        let (old2, new2, bound2) = (dot(old, old), dot(new, new), r0 * r0);
-        if new2 <= bound2 || new2 <= old2 {
+        fn entries(g: &[f64], m: usize) -> impl Fn(usize, usize) -> f64 + Copy + '_ {
+            move |i, j| g[i + j * m]
+        }
+        let (old2, new2, bound2) = (
+            norm2(entries(old, m), m),
+            norm2(entries(new, m), m),
+            r0 * r0,
+        );
+        if !projection::needed(old2, new2, bound2) {
             return Projection::FREE;
         }
-        let along_chord = if old2 >= bound2 {
-            0.0
-        } else {
-            let delta: Vec<f64> = new.iter().zip(old).map(|(n, o)| n - o).collect();
-            // a = ‖ΔΓ‖² > 0 since the norm changed, c < 0: one root in (0, 1).
-            let (a, b, c) = (dot(&delta, &delta), dot(old, &delta), old2 - bound2);
-            ((-b + (b * b - a * c).sqrt()) / a).clamp(0.0, 1.0)
-        };
+        let delta: Vec<f64> = new.iter().zip(old).map(|(n, o)| n - o).collect();
+        let (a, c) = (norm2(entries(&delta, m), m), old2 - bound2);
+        let b = inner(entries(old, m), entries(&delta, m), m);
+        let along_chord = projection::along_chord(a, b, c);
         let d_free = self.dyn_.gamma_update_direction(&self.y);
         self.y.copy_from_slice(&self.before);
         self.integrate(t, h, 0.0);
         let d_held = self.dyn_.gamma_update_direction(&self.y);
-        let to_tangent = if d_held >= 0.0 {
-            0.0
-        } else if d_free <= 0.0 {
-            1.0
-        } else {
-            d_held / (d_held - d_free)
-        };
-        let rate = along_chord.max(to_tangent);
+        let rate = along_chord.max(projection::to_tangent(d_held, d_free));
         if rate > 0.0 {
             self.y.copy_from_slice(&self.before);
             self.integrate(t, h, rate);
         }
-        let norm2 = self.gamma_norm2();
-        let scale = if norm2 > bound2 {
-            r0 / norm2.sqrt()
-        } else {
-            1.0
-        };
+        let scale = projection::back_on_bound(self.gamma_norm2(), r0);
         let done = Projection { rate, scale };
         self.scale_gamma(scale);
         done
@@ -435,7 +428,7 @@ impl<'a> Run<'a> {
                 u_plant: &p.dyn_.u_plant,
                 theta: &p.y[dims.theta()..g0],
                 gamma: p.gamma(),
-                gamma_scale: Dynamics::normalizer(p.dyn_.normalization_r, &p.dyn_.phi),
+                gamma_scale: normalization::factor(p.dyn_.normalization_r, &p.dyn_.phi),
                 theta_star: p.dyn_.theta_star.as_slice(),
                 twin_growth: self.twin_growth(),
                 twin_injected: injected,
@@ -482,18 +475,10 @@ impl<'a> Run<'a> {
         };
         let n = self.primary.dyn_.dims.n;
         let y = &self.primary.y;
-        let e_norm = (0..n)
-            .map(|i| (y[n + i] - y[i]).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        if e_norm <= reset.threshold {
-            self.reset_armed = true;
+        let e_norm = reset::error_norm(&y[n..2 * n], &y[..n]);
+        if !reset::fires(&mut self.reset_armed, e_norm, reset.threshold) {
             return false;
         }
-        if !self.reset_armed {
-            return false;
-        }
-        self.reset_armed = false;
         let gc = reset.gamma_c.unwrap_or(controller.gain.gamma0);
         self.primary.reset_gamma(gc);
         self.twin.reset_gamma(gc);

@@ -7,7 +7,8 @@
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVectorView, DVectorViewMut};
 
 use super::{Command, Flight, System};
-use crate::law::{GainSize, GainUpdate, Law, Scalar};
+use crate::law::gain::{gamma_times, norm2, quadratic};
+use crate::law::{Covariance, GainSize, Law, Scalar, normalization};
 use crate::model::Basis;
 
 /// Offsets of x, xm, Θ and Γ in the flat state vector.
@@ -53,7 +54,7 @@ pub(crate) struct Dynamics {
     w: DMatrix<f64>,
     pub basis: Basis,
     law: Law,
-    update: GainUpdate,
+    covariance: Option<Covariance<f64>>,
     pub normalization_r: Option<f64>,
     command: Command,
     stiffness: StiffnessConstants,
@@ -74,6 +75,12 @@ pub(crate) struct Dynamics {
     s: Vec<f64>,
     g: Vec<f64>,
     gphi: Vec<f64>,
+}
+
+/// Γ of state `y`, entry by entry (column-major, and symmetric).
+fn gamma_at(dims: Layout, y: &[f64]) -> impl Fn(usize, usize) -> f64 + Copy + '_ {
+    let (g0, m) = (dims.gamma(), dims.m);
+    move |i, j| y[g0 + i + j * m]
 }
 
 /// Largest |λ| of a square matrix.
@@ -113,7 +120,7 @@ impl Dynamics {
             w: design.bt_p_aminv_b.clone(),
             basis: plant.basis,
             law: flight.controller.law,
-            update: gain.update,
+            covariance: gain.covariance_update(),
             normalization_r: gain.normalization_r,
             command: flight.command.clone(),
             stiffness,
@@ -161,36 +168,26 @@ impl Dynamics {
         self.stiffness.plant
     }
 
-    /// 1 / (1 + r ΦᵀΦ) for R = r I.
-    pub fn normalizer(r: Option<f64>, phi: &[f64]) -> f64 {
-        r.map_or(1.0, |r| {
-            1.0 / (1.0 + r * phi.iter().map(|v| v * v).sum::<f64>())
-        })
-    }
-
     /// ⟨Γ, Γ̇⟩_F of the covariance update at state `y`: positive when the update raises
     /// ‖Γ‖_F. Uses the held noise and overwrites the measured-state scratch.
     pub fn gamma_update_direction(&mut self, y: &[f64]) -> f64 {
-        let GainUpdate::Covariance {
-            beta,
-            eta,
-            normalized_r,
-        } = self.update
-        else {
+        let Some(cov) = self.covariance else {
             return 0.0;
         };
-        let Layout { n, m, p } = self.dims;
+        let n = self.dims.n;
         self.x_meas.copy_from_slice(&y[..n]);
         if let Some(v) = &self.noise {
             self.x_meas.iter_mut().zip(v).for_each(|(x, v)| *x += v);
         }
         self.basis.eval(&self.x_meas, &mut self.phi);
-        let gamma = DMatrixView::from_slice(&y[2 * n + m * p..], m, m);
-        let phi = DVectorView::from_slice(&self.phi, m);
-        let g = gamma * phi;
-        // ⟨Γ, β Γ - c (Γ Φ)(Γ Φ)ᵀ⟩_F = β ‖Γ‖² - c (ΓΦ)ᵀ Γ (ΓΦ)
-        let c = eta * Self::normalizer(normalized_r, &self.phi);
-        beta * gamma.norm_squared() - c * (g.transpose() * gamma * &g)[(0, 0)]
+        let gamma = gamma_at(self.dims, y);
+        gamma_times(gamma, &self.phi, &mut self.gphi);
+        let weight = cov.weight(&self.phi);
+        cov.direction(
+            weight,
+            norm2(gamma, self.dims.m),
+            quadratic(gamma, &self.gphi),
+        )
     }
 
     /// An estimate of the largest |λ| of the closed loop's Jacobian at state `y`, from the
@@ -203,19 +200,17 @@ impl Dynamics {
     ///
     /// Needs `self.phi` of the step's measured state.
     pub fn stiffness(&mut self, y: &[f64]) -> f64 {
-        let Layout { n, m, p } = self.dims;
         let k = &self.stiffness;
         if !self.law.adapts() {
             return k.plant;
         }
-        let gamma = DMatrixView::from_slice(&y[2 * n + m * p..], m, m);
-        let phi = DVectorView::from_slice(&self.phi, m);
-        let phi_gamma_phi = phi.dot(&(gamma * phi)).max(0.0);
-        let scale = Self::normalizer(self.normalization_r, &self.phi);
+        let gamma = gamma_at(self.dims, y);
+        let phi_gamma_phi = quadratic(gamma, &self.phi).max(0.0);
+        let scale = normalization::factor(self.normalization_r, &self.phi);
         let c = scale * phi_gamma_phi;
         let mut rho = k.plant.max((c * k.bt_p_b).sqrt());
         let gain = GainSize {
-            norm: scale * gamma.norm(),
+            norm: scale * norm2(gamma, self.dims.m).sqrt(),
             phi_gamma_phi: c,
             w: k.w,
         };
@@ -225,11 +220,8 @@ impl Dynamics {
             w_theta_phi: &self.w_theta_phi,
         };
         rho = rho.max(self.law.def().stiffness(self.law.values(), &at, &gain));
-        if let GainUpdate::Covariance {
-            eta, normalized_r, ..
-        } = self.update
-        {
-            rho = rho.max(2.0 * eta * Self::normalizer(normalized_r, &self.phi) * phi_gamma_phi);
+        if let Some(cov) = self.covariance {
+            rho = rho.max(cov.stiffness(cov.weight(&self.phi), phi_gamma_phi));
         }
         rho
     }
@@ -285,7 +277,6 @@ impl System for Dynamics {
             None => self.phi.copy_from_slice(&self.phi_true),
         }
         self.track(y, self.noise.is_some());
-        let phi = DVectorView::from_slice(&self.phi, m);
 
         // The law's error signal g and leakage c.
         let at = Scalar {
@@ -303,9 +294,8 @@ impl System for Dynamics {
         };
 
         // Θ̇ = -Γn (Φ gᵀ + c Θ), Γn the (possibly normalized) gain, c the leakage.
-        let mut gphi = DVectorViewMut::from_slice(&mut self.gphi, m);
-        gphi.gemv(1.0, &gamma, &phi, 0.0);
-        let scale = Self::normalizer(self.normalization_r, &self.phi);
+        gamma_times(gamma_at(self.dims, y), &self.phi, &mut self.gphi);
+        let scale = normalization::factor(self.normalization_r, &self.phi);
         let gphi = DVectorView::from_slice(&self.gphi, m);
         let g = DVectorView::from_slice(&self.g, p);
         let mut dtheta = DMatrixViewMut::from_slice(dtheta, m, p);
@@ -314,22 +304,25 @@ impl System for Dynamics {
             dtheta.gemm(-scale * leakage, &gamma, &theta, 1.0);
         }
 
-        // Γ̇ = β Γ - η Γ Φ Φᵀ Γ / (1 + Φᵀ R Φ); projection (eq. 38) acts on the step.
-        let mut dgamma = DMatrixViewMut::from_slice(dgamma, m, m);
-        match self.update {
-            GainUpdate::Covariance {
-                beta,
-                eta,
-                normalized_r,
-            } => {
-                let norm = Self::normalizer(normalized_r, &self.phi);
-                let rate = self.gamma_rate;
-                dgamma.copy_from(&gamma);
-                dgamma *= rate * beta;
-                // Γ Φ Φᵀ Γ = (Γ Φ)(Γ Φ)ᵀ since Γ is symmetric.
-                dgamma.ger(-rate * eta * norm, &gphi, &gphi, 1.0);
+        // Γ̇ of the covariance update (eq. 12 or 39), at the rate projection (eq. 38) set; its
+        // upper triangle, mirrored, so that Γ stays symmetric to the bit.
+        let Some(cov) = self.covariance else {
+            dgamma.fill(0.0);
+            return;
+        };
+        let weight = cov.weight(&self.phi);
+        for i in 0..m {
+            for j in i..m {
+                let v = cov.gamma_dot(
+                    self.gamma_rate,
+                    weight,
+                    gamma[(i, j)],
+                    self.gphi[i],
+                    self.gphi[j],
+                );
+                dgamma[i + j * m] = v;
+                dgamma[j + i * m] = v;
             }
-            _ => dgamma.fill(0.0),
         }
     }
 }

@@ -3,7 +3,7 @@
 //! reset and uncertainty change.
 
 use adaptmc::law::{
-    Controller, EMod, Gain, GainUpdate, Law, Mrac, NoAdaptation, Ocm, Reset, SigmaMod,
+    Controller, Covariance, EMod, Gain, GainUpdate, Law, Mrac, NoAdaptation, Ocm, Reset, SigmaMod,
 };
 use adaptmc::metrics::{Outcome, RunMetrics, measure_all, measure_scalar};
 use adaptmc::model::{Basis, Model, Plant};
@@ -26,14 +26,16 @@ fn law(rng: &mut impl Rng, kind: usize) -> Law {
 
 fn gain(rng: &mut impl Rng, kind: usize) -> Gain {
     let gamma = 500.0 + 4000.0 * rng.random::<f64>();
-    let covariance = |rng: &mut dyn rand::Rng| GainUpdate::Covariance {
-        beta: if rng.random::<bool>() {
-            0.0
-        } else {
-            rng.random::<f64>()
-        },
-        eta: 0.4 * rng.random::<f64>(),
-        normalized_r: None,
+    let covariance = |rng: &mut dyn rand::Rng| {
+        GainUpdate::Covariance(Covariance {
+            beta: if rng.random::<bool>() {
+                0.0
+            } else {
+                rng.random::<f64>()
+            },
+            eta: 0.4 * rng.random::<f64>(),
+            normalized_r: None,
+        })
     };
     let mut g = Gain::fixed(gamma);
     match kind {
@@ -41,7 +43,7 @@ fn gain(rng: &mut impl Rng, kind: usize) -> Gain {
         1 => g.update = covariance(rng),
         2 => {
             g.update = covariance(rng);
-            if let GainUpdate::Covariance { normalized_r, .. } = &mut g.update {
+            if let GainUpdate::Covariance(Covariance { normalized_r, .. }) = &mut g.update {
                 *normalized_r = Some(100.0 + 1000.0 * rng.random::<f64>());
             }
         }
@@ -195,14 +197,19 @@ pub(super) fn differences(a: &RunMetrics, b: &RunMetrics, rel: f64) -> Vec<Strin
             out.push(format!("{name} {x} vs {y}"));
         }
     }
-    for (x, y) in a
-        .theta_final
-        .iter()
-        .chain(&a.gamma_final)
-        .zip(b.theta_final.iter().chain(&b.gamma_final))
-    {
+    for (x, y) in a.theta_final.iter().zip(&b.theta_final) {
         if !close(*x, *y) {
-            out.push(format!("theta/gamma {x} vs {y}"));
+            out.push(format!("theta {x} vs {y}"));
+        }
+    }
+    // Γ is compared as a matrix, each entry against its norm: an entry off the diagonal may be
+    // a small part of Γ, and where projection holds Γ on its bound, a decision a step apart
+    // moves a small entry by a large fraction of itself.
+    let norm = |g: &[f64]| g.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let scale = norm(&a.gamma_final).max(norm(&b.gamma_final));
+    for (x, y) in a.gamma_final.iter().zip(&b.gamma_final) {
+        if !(x == y || (x - y).abs() <= rel * scale + 1e-12) {
+            out.push(format!("gamma {x} vs {y} (norm {scale})"));
         }
     }
     out
@@ -253,6 +260,12 @@ fn the_kernel_flies_what_the_scalar_simulator_flies() {
             apart.push(run);
         }
     }
+    eprintln!(
+        "{} of {} runs agree only to 1 %:\n{}",
+        apart.len(),
+        flights.len(),
+        apart.join("\n")
+    );
     assert!(
         wrong.is_empty(),
         "{} of {} differ:\n{}",

@@ -1,7 +1,7 @@
 //! Reductions between the adaptive laws, checked on whole closed-loop runs of the paper's
 //! aircraft with a 50 ms delay: each pair must fly the same trajectory, sample for sample.
 
-use adaptmc::law::{Controller, EMod, Gain, GainUpdate, Law, Ocm, SigmaMod, preset};
+use adaptmc::law::{Controller, Covariance, EMod, Gain, GainUpdate, Law, Ocm, SigmaMod, preset};
 use adaptmc::metrics::measure;
 use adaptmc::model::Model;
 use adaptmc::sim::{
@@ -136,11 +136,11 @@ fn projected(beta: f64, eta: f64, r0: f64) -> Controller {
     Controller {
         law: Law::new(&Ocm, &[0.2]),
         gain: Gain {
-            update: GainUpdate::Covariance {
+            update: GainUpdate::Covariance(Covariance {
                 beta,
                 eta,
                 normalized_r: None,
-            },
+            }),
             projection_r0: Some(r0),
             ..Gain::fixed(3000.0)
         },

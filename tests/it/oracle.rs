@@ -3,7 +3,9 @@
 //! and sensor noise shared by the controllers of a scenario but not across scenarios.
 
 use adaptmc::campaign::Campaign;
-use adaptmc::law::{Controller, EMod, Gain, GainUpdate, Law, Mrac, Ocm, SigmaMod, preset};
+use adaptmc::law::{
+    Controller, Covariance, EMod, Gain, GainUpdate, Law, Mrac, Ocm, SigmaMod, preset,
+};
 use adaptmc::metrics::{RunMetrics, measure, measure_scalar};
 use adaptmc::model::Model;
 use adaptmc::sim::{
@@ -182,11 +184,11 @@ fn hand_derived(model: &Model, c: &Controller, k: &Kept) -> (DVector<f64>, DMatr
     let gamma_dot = match c.gain.update {
         GainUpdate::Fixed => DMatrix::zeros(3, 3),
         // Eq. 12, and eq. 39 with the normalized update.
-        GainUpdate::Covariance {
+        GainUpdate::Covariance(Covariance {
             beta,
             eta,
             normalized_r,
-        } => {
+        }) => {
             let gp = &gamma * &phi;
             &gamma * beta - (&gp * gp.transpose()) * (eta / normalized_r.map_or(1.0, phi_r))
         }
@@ -201,10 +203,12 @@ fn each_law_moves_theta_and_gamma_as_the_paper_writes_it() {
     let dt = 1e-4;
     let config = SimConfig::new(3.0 * dt, dt, Integrator::Euler).unwrap();
     let model = Model::gtm_pitch(1.0);
-    let covariance = |beta, normalized_r| GainUpdate::Covariance {
-        beta,
-        eta: 0.4,
-        normalized_r,
+    let covariance = |beta, normalized_r| {
+        GainUpdate::Covariance(Covariance {
+            beta,
+            eta: 0.4,
+            normalized_r,
+        })
     };
     let gain = |update, normalization_r| Gain {
         update,

@@ -15,7 +15,10 @@ use rand_distr::StandardNormal;
 
 use super::lanes::{Lanes, Mask, Sym};
 use super::watch::{Block, Watch};
-use crate::law::{AdaptiveLaw, GainSize, GainUpdate, MAX_PARAMS, Tracking};
+use crate::law::gain::{gamma_times, inner, norm2, quadratic};
+use crate::law::{
+    AdaptiveLaw, Covariance, GainSize, MAX_PARAMS, Tracking, normalization, projection, reset,
+};
 use crate::sim::{Command, Flight, Flown, SimConfig, Stop};
 
 /// The state a loop integrates: x, xm, Θ (M, one input) and Γ (M × M, symmetric).
@@ -82,7 +85,13 @@ impl<const W: usize, const N: usize, const M: usize> State<W, N, M> {
 
     #[inline(always)]
     fn gamma_norm2(&self) -> Lanes<W> {
-        self.gamma.dot(&self.gamma)
+        norm2(self.gamma_at(), M)
+    }
+
+    /// Γ entry by entry.
+    #[inline(always)]
+    fn gamma_at(&self) -> impl Fn(usize, usize) -> Lanes<W> + Copy + '_ {
+        |i, j| self.gamma.at(i, j)
     }
 }
 
@@ -113,15 +122,6 @@ impl<const W: usize, const M: usize> Tracking<Lanes<W>> for LaneTracking<'_, W, 
     }
 }
 
-/// The covariance update's parameters, per lane.
-#[derive(Clone, Copy, Debug)]
-struct Covariance<const W: usize> {
-    beta: Lanes<W>,
-    eta: Lanes<W>,
-    /// R of eq. 39, when the update is normalized.
-    normalized_r: Option<Lanes<W>>,
-}
-
 /// Inputs held over a step.
 #[derive(Clone, Copy)]
 struct Held<const W: usize, const N: usize, const M: usize> {
@@ -145,7 +145,8 @@ struct Loop<const W: usize, const N: usize, const M: usize, L> {
     /// The law's parameters, in the order of its list.
     params: [Lanes<W>; MAX_PARAMS],
     law: std::marker::PhantomData<L>,
-    covariance: Option<Covariance<W>>,
+    /// The covariance update's parameters, per lane.
+    covariance: Option<Covariance<Lanes<W>>>,
     normalization_r: Option<Lanes<W>>,
     gamma0: Lanes<W>,
     noisy: bool,
@@ -222,20 +223,6 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         phi
     }
 
-    #[inline(always)]
-    fn normalizer(r: Option<Lanes<W>>, phi: &[Lanes<W>; M]) -> Lanes<W> {
-        match r {
-            None => Lanes::splat(1.0),
-            Some(r) => {
-                let mut s = Lanes::splat(0.0);
-                for p in phi {
-                    s = p.mul_add(*p, s);
-                }
-                r.mul_add(s, Lanes::splat(1.0)).recip()
-            }
-        }
-    }
-
     /// What the law sees at `y` from the measured state and its basis.
     #[inline(always)]
     fn tracking<'a>(
@@ -293,12 +280,8 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         let g = L::signal(&self.params, &at, 0);
         let leakage = L::LEAKS.then(|| L::leakage(&self.params, &at));
         let mut gphi = [Lanes::splat(0.0); M];
-        for (i, gp) in gphi.iter_mut().enumerate() {
-            for j in 0..M {
-                *gp = y.gamma.at(i, j).mul_add(phi[j], *gp);
-            }
-        }
-        let scale = Self::normalizer(self.normalization_r, &phi);
+        gamma_times(y.gamma_at(), &phi, &mut gphi);
+        let scale = normalization::factor(self.normalization_r, &phi);
         for i in 0..M {
             d.theta[i] = -(scale * gphi[i] * g);
         }
@@ -313,15 +296,12 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
             }
         }
         if let Some(cov) = self.covariance {
-            let norm = Self::normalizer(cov.normalized_r, &phi);
-            let rate_beta = held.gamma_rate * cov.beta;
-            let k = -(held.gamma_rate * cov.eta * norm);
+            let weight = cov.weight(&phi);
             for i in 0..M {
-                for j in 0..M {
-                    if j >= i {
-                        let v = (k * gphi[i]).mul_add(gphi[j], rate_beta * y.gamma.at(i, j));
-                        d.gamma.set(i, j, v);
-                    }
+                for j in i..M {
+                    let v =
+                        cov.gamma_dot(held.gamma_rate, weight, y.gamma.at(i, j), gphi[i], gphi[j]);
+                    d.gamma.set(i, j, v);
                 }
             }
         }
@@ -363,19 +343,12 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         }
         let phi = self.basis(&x_meas);
         let mut g = [Lanes::splat(0.0); M];
-        for (i, gi) in g.iter_mut().enumerate() {
-            for j in 0..M {
-                *gi = y.gamma.at(i, j).mul_add(phi[j], *gi);
-            }
-        }
-        let mut gtg = Lanes::splat(0.0);
-        for i in 0..M {
-            for j in 0..M {
-                gtg = (g[i] * y.gamma.at(i, j)).mul_add(g[j], gtg);
-            }
-        }
-        let c = cov.eta * Self::normalizer(cov.normalized_r, &phi);
-        cov.beta * y.gamma_norm2() - c * gtg
+        gamma_times(y.gamma_at(), &phi, &mut g);
+        cov.direction(
+            cov.weight(&phi),
+            y.gamma_norm2(),
+            quadratic(y.gamma_at(), &g),
+        )
     }
 
     /// The stiffness estimate of [`crate::sim::dynamics`], from the step's measured Φ.
@@ -385,15 +358,9 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
             return self.stiff_plant;
         }
         let phi = self.basis(x_meas);
-        let mut pgp = Lanes::splat(0.0);
-        for i in 0..M {
-            for j in 0..M {
-                pgp = (phi[i] * y.gamma.at(i, j)).mul_add(phi[j], pgp);
-            }
-        }
         let gnorm2 = y.gamma_norm2();
-        let pgp = pgp.max(Lanes::splat(0.0));
-        let scale = Self::normalizer(self.normalization_r, &phi);
+        let pgp = quadratic(y.gamma_at(), &phi).max(Lanes::splat(0.0));
+        let scale = normalization::factor(self.normalization_r, &phi);
         let c = scale * pgp;
         let mut rho = self.stiff_plant.max((c * self.stiff_bpb).sqrt());
         let gain = GainSize {
@@ -404,8 +371,7 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         let at = self.tracking(y, x_meas, &phi);
         rho = rho.max(L::stiffness(&self.params, &at, &gain));
         if let Some(cov) = self.covariance {
-            let k = Lanes::splat(2.0) * cov.eta * Self::normalizer(cov.normalized_r, &phi);
-            rho = rho.max(k * pgp);
+            rho = rho.max(cov.stiffness(cov.weight(&phi), pgp));
         }
         rho
     }
@@ -680,22 +646,17 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
             p.0[i] = *v;
         }
     }
-    let covariance_of = |f: &Flight| match f.controller.gain.update {
-        GainUpdate::Covariance {
-            beta,
-            eta,
-            normalized_r,
-        } => (beta, eta, normalized_r.unwrap_or(0.0)),
-        GainUpdate::Fixed => (0.0, 0.0, 0.0),
-    };
-    let covariance = match controller.gain.update {
-        GainUpdate::Fixed => None,
-        GainUpdate::Covariance { normalized_r, .. } => Some(Covariance {
-            beta: per_lane(&|f| covariance_of(f).0, 0.0),
-            eta: per_lane(&|f| covariance_of(f).1, 0.0),
-            normalized_r: normalized_r.map(|_| per_lane(&|f| covariance_of(f).2, 0.0)),
+    let covariance_of = |f: &Flight| f.controller.gain.covariance_update();
+    let covariance = covariance_of(first).map(|c| Covariance {
+        beta: per_lane(&|f| covariance_of(f).map_or(0.0, |c| c.beta), 0.0),
+        eta: per_lane(&|f| covariance_of(f).map_or(0.0, |c| c.eta), 0.0),
+        normalized_r: c.normalized_r.map(|_| {
+            per_lane(
+                &|f| covariance_of(f).and_then(|c| c.normalized_r).unwrap_or(0.0),
+                0.0,
+            )
         }),
-    };
+    });
     let stiffness_plant = per_lane(
         &|f| {
             let d = crate::sim::dynamics::Dynamics::new(f);
@@ -880,7 +841,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
             u_plant: primary.u_plant,
             theta: &primary.y.theta,
             gamma: &primary.y.gamma,
-            gamma_scale: Loop::<W, N, M, L>::normalizer(lp.normalization_r, &primary.phi),
+            gamma_scale: normalization::factor(lp.normalization_r, &primary.phi),
             theta_star: &theta_star,
             twin_ratio: track.now.max(Lanes::splat(f64::MIN_POSITIVE)) * track.injected_at.recip(),
             twin_log_scale: track.log_scale,
@@ -966,15 +927,8 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
         }
         // Gain reset (eq. 40): the loop decides, its twin follows.
         if let Some((threshold, gamma_c)) = reset {
-            let mut e2 = Lanes::splat(0.0);
-            for i in 0..N {
-                let e = primary.y.xm[i] - primary.y.x[i];
-                e2 = e.mul_add(e, e2);
-            }
-            let over = e2.sqrt().gt(threshold);
-            reset_armed = reset_armed.or(over.negate());
-            let fire = over.and(reset_armed).and(active);
-            reset_armed = reset_armed.and(fire.negate());
+            let e_norm = reset::error_norm(&primary.y.xm, &primary.y.x);
+            let fire = reset::fires(&mut reset_armed, e_norm, threshold).and(active);
             if fire.any() {
                 let gc = Sym::diagonal(gamma_c);
                 for copy in [&mut primary, &mut twin] {
@@ -1083,37 +1037,24 @@ fn sub_step<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw>(
             (Pass::Free, Some(r0)) => {
                 *primary = *y;
                 let (old2, new2, bound2) = (before.gamma_norm2(), y.gamma_norm2(), r0 * r0);
-                needs = new2.gt(bound2).and(new2.gt(old2));
+                needs = projection::needed(old2, new2, bound2);
                 if !needs.any() {
                     Pass::Twin
                 } else {
                     free = *y;
-                    // Along the chord: the root of ‖Γ_k + α ΔΓ‖ = R0 (0 on the bound).
                     let mut delta = free.gamma;
                     delta.for_each_with(&before.gamma, |d, b| *d = *d - *b);
-                    let a = delta.dot(&delta);
-                    let b = before.gamma.dot(&delta);
-                    let c = old2 - bound2;
-                    let inside = bound2.gt(old2);
-                    // a = ‖ΔΓ‖² > 0 where the step raised ‖Γ‖ from inside; elsewhere the
-                    // root is not used.
-                    let a = Lanes::select(needs.and(inside), a, one);
-                    let root = ((b * b - a * c).sqrt() - b) * a.recip();
-                    along_chord = Lanes::select(inside, root.max(zero).min(one), zero);
+                    let delta_at = |i, j| delta.at(i, j);
+                    let a = norm2(delta_at, M);
+                    let b = inner(before.gamma_at(), delta_at, M);
+                    along_chord = projection::along_chord(a, b, old2 - bound2);
                     d_free = lp.gamma_update_direction(&free, held_p);
                     Pass::Held
                 }
             }
             (Pass::Held, _) => {
                 let d_held = lp.gamma_update_direction(y, held_p);
-                let still_outward = zero.le(d_held);
-                let turned = d_free.le(zero);
-                let denominator = Lanes::select(still_outward.or(turned), one, d_held - d_free);
-                let to_tangent = Lanes::select(
-                    still_outward,
-                    zero,
-                    Lanes::select(turned, one, d_held * denominator.recip()),
-                );
+                let to_tangent = projection::to_tangent(d_held, d_free);
                 rate = Lanes::select(needs, along_chord.max(to_tangent), one);
                 Pass::AtRate
             }
@@ -1121,10 +1062,8 @@ fn sub_step<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw>(
                 // Lanes that needed it flew again at their rate; the others keep the free
                 // sub-step.
                 y.take_where(needs.negate(), &free);
-                let bound2 = r0.map_or(one, |r0| r0 * r0);
-                let norm2 = y.gamma_norm2();
-                let r0 = r0.unwrap_or(one);
-                scale = Lanes::select(needs.and(norm2.gt(bound2)), r0 * norm2.sqrt().recip(), one);
+                let back = projection::back_on_bound(y.gamma_norm2(), r0.unwrap_or(one));
+                scale = Lanes::select(needs, back, one);
                 y.scale_gamma(scale);
                 *primary = *y;
                 Pass::Twin

@@ -323,27 +323,29 @@ impl<const W: usize, const M: usize> Sym<W, M> {
             f(&mut self.0[k], &other.0[k]);
         }
     }
+}
 
-    /// ⟨self, other⟩ = Σ_ij self_ij other_ij, the Frobenius inner product: each entry off
-    /// the diagonal counts twice.
+impl<const W: usize> crate::law::Cond for Mask<W> {
     #[inline(always)]
-    pub fn dot(&self, other: &Self) -> Lanes<W> {
-        let (mut diagonal, mut off) = (Lanes::splat(0.0), Lanes::splat(0.0));
-        for i in 0..M {
-            for j in 0..M {
-                let k = Self::index(i, j);
-                if j == i {
-                    diagonal = self.0[k].mul_add(other.0[k], diagonal);
-                } else if j > i {
-                    off = self.0[k].mul_add(other.0[k], off);
-                }
-            }
-        }
-        Lanes::splat(2.0).mul_add(off, diagonal)
+    fn and(self, other: Self) -> Self {
+        Mask::and(self, other)
+    }
+    #[inline(always)]
+    fn or(self, other: Self) -> Self {
+        Mask::or(self, other)
+    }
+    #[inline(always)]
+    fn not(self) -> Self {
+        self.negate()
+    }
+    #[inline(always)]
+    fn any(self) -> bool {
+        Mask::any(self)
     }
 }
 
 impl<const W: usize> crate::law::Real for Lanes<W> {
+    type Cond = Mask<W>;
     #[inline(always)]
     fn splat(v: f64) -> Self {
         Lanes::splat(v)
@@ -363,6 +365,18 @@ impl<const W: usize> crate::law::Real for Lanes<W> {
     #[inline(always)]
     fn min(self, other: Self) -> Self {
         Lanes::min(self, other)
+    }
+    #[inline(always)]
+    fn gt(self, other: Self) -> Mask<W> {
+        Lanes::gt(self, other)
+    }
+    #[inline(always)]
+    fn le(self, other: Self) -> Mask<W> {
+        Lanes::le(self, other)
+    }
+    #[inline(always)]
+    fn select(c: Mask<W>, a: Self, b: Self) -> Self {
+        Lanes::select(c, a, b)
     }
 }
 
@@ -455,7 +469,10 @@ mod tests {
         s.set(2, 1, Lanes::splat(3.0));
         assert_eq!(s.at(1, 2), Lanes::splat(3.0));
         // ‖I + 3 (e1 e2ᵀ + e2 e1ᵀ)‖² = 4 + 2 · 9.
-        assert_eq!(s.dot(&s), Lanes::splat(22.0));
+        assert_eq!(
+            crate::law::gain::norm2(|i, j| s.at(i, j), 4),
+            Lanes::splat(22.0)
+        );
     }
 
     #[test]

@@ -14,7 +14,6 @@ pub(crate) use lanes::{Lanes, Mask, Sym};
 pub(crate) use watch::{Block, Watch, send_samples};
 
 use super::Flight;
-use crate::law::GainUpdate;
 
 /// The instruction set the kernel runs on, picked at run time, and its block width.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -116,10 +115,7 @@ pub fn compatible(a: &Flight, b: &Flight) -> bool {
         let g = &f.controller.gain;
         (
             f.controller.law.name(),
-            match g.update {
-                GainUpdate::Fixed => (false, false),
-                GainUpdate::Covariance { normalized_r, .. } => (true, normalized_r.is_some()),
-            },
+            g.covariance_update().map(|c| c.normalized_r.is_some()),
             g.normalization_r.is_some(),
             g.projection_r0.is_some(),
             g.reset.is_some(),
