@@ -203,10 +203,12 @@ pub fn search(flight: &Flight, config: &SimConfig, search: &Search) -> SearchRes
 /// Searches the delay margins of `flights` by simulation, in rounds: each round flies the
 /// next trial of every search that is not done, all of them together in the batched kernel.
 ///
-/// A search flies delay 0 and the last grid delay (multiples of the grid up to the maximum);
-/// between a stable and an unstable one (bounded or a limit cycle is stable, see
-/// [`crate::metrics::verdict`]) it bisects on the grid down to neighbouring grid delays, then
-/// on delays down to the resolution. It assumes stability is lost once in the range: an
+/// A search bisects the grid (multiples of the grid up to the maximum) down to neighbouring
+/// grid delays, one stable and one unstable (bounded or a limit cycle is stable, see
+/// [`crate::metrics::verdict`]), then bisects delays down to the resolution. It assumes
+/// stability is lost once in the range, delay 0 stable and the last grid delay unstable, and
+/// flies either end only when the bracket has narrowed to it: unstable at 0 is a margin of 0,
+/// stable at the last grid delay a censored one. So most searches fly neither end, and an
 /// unstable band between stable delays can be missed.
 pub fn search_all(flights: &[Flight], config: &SimConfig, s: &Search) -> Vec<SearchResult> {
     let mut searches: Vec<Searching> = flights.iter().map(|_| Searching::new(s)).collect();
@@ -236,12 +238,12 @@ pub fn search_all(flights: &[Flight], config: &SimConfig, s: &Search) -> Vec<Sea
 /// Where a search stands.
 #[derive(Clone, Copy, Debug)]
 enum Stage {
-    /// Delay 0 is next.
-    Zero,
-    /// The last grid delay is next.
-    Top,
-    /// Grid index `lo` is stable, `hi` unstable.
+    /// Grid index `lo` is stable, `hi` unstable: flown, or assumed at the ends of the grid.
     Grid { lo: usize, hi: usize },
+    /// The bracket narrowed to delay 0 and grid index `hi`, with delay 0 not flown: it is next.
+    Zero { hi: usize },
+    /// The bracket narrowed to grid index `lo` and the last grid delay, not flown: it is next.
+    Top { lo: usize },
     /// Delay `lo` is stable, `hi` unstable; `grid_margin_s` the stable grid delay.
     Bisect {
         lo: f64,
@@ -263,18 +265,27 @@ struct Searching {
     search: Search,
     /// The grid delays are `i * grid` for i in 0..=last.
     last: usize,
+    /// Whether delay 0 and the last grid delay have flown.
+    zero_flown: bool,
+    top_flown: bool,
     stage: Stage,
     trials: Vec<(f64, RunMetrics)>,
 }
 
 impl Searching {
     fn new(search: &Search) -> Self {
-        Searching {
+        let mut s = Searching {
             search: *search,
             last: (search.max_s / search.grid_s + 1e-9).floor() as usize,
-            stage: Stage::Zero,
+            zero_flown: false,
+            top_flown: false,
+            stage: Stage::Zero { hi: 0 },
             trials: Vec::new(),
+        };
+        if s.last > 0 {
+            s.stage = s.on_grid(0, s.last);
         }
+        s
     }
 
     fn grid(&self, i: usize) -> f64 {
@@ -284,8 +295,8 @@ impl Searching {
     /// The delay to fly next, or `None` when the search is done.
     fn next(&self) -> Option<f64> {
         match self.stage {
-            Stage::Zero => Some(0.0),
-            Stage::Top => Some(self.grid(self.last)),
+            Stage::Zero { .. } => Some(0.0),
+            Stage::Top { .. } => Some(self.grid(self.last)),
             Stage::Grid { lo, hi } => Some(self.grid((lo + hi) / 2)),
             Stage::Bisect { lo, hi, .. } => Some(0.5 * (lo + hi)),
             Stage::Done { .. } => None,
@@ -296,17 +307,28 @@ impl Searching {
     fn record(&mut self, delay_s: f64, metrics: RunMetrics) {
         let stable = metrics.outcome.is_stable();
         self.trials.push((delay_s, metrics));
+        self.advance(delay_s, stable);
+    }
+
+    /// Moves on from the delay [`Searching::next`] gave, found `stable` or not.
+    fn advance(&mut self, delay_s: f64, stable: bool) {
         self.stage = match self.stage {
-            Stage::Zero if !stable => Stage::Done {
+            Stage::Zero { .. } if !stable => Stage::Done {
                 margin_s: 0.0,
                 grid_margin_s: 0.0,
                 censored: false,
                 first_unstable_s: Some(0.0),
             },
-            Stage::Zero if self.last == 0 => self.censored(0.0),
-            Stage::Zero => Stage::Top,
-            Stage::Top if stable => self.censored(delay_s),
-            Stage::Top => self.on_grid(0, self.last),
+            Stage::Zero { .. } if self.last == 0 => self.censored(0.0),
+            Stage::Zero { hi } => {
+                self.zero_flown = true;
+                self.on_grid(0, hi)
+            }
+            Stage::Top { .. } if stable => self.censored(delay_s),
+            Stage::Top { lo } => {
+                self.top_flown = true;
+                self.on_grid(lo, self.last)
+            }
             Stage::Grid { lo, hi } => {
                 let mid = (lo + hi) / 2;
                 if stable {
@@ -339,6 +361,10 @@ impl Searching {
     fn on_grid(&self, lo: usize, hi: usize) -> Stage {
         if hi - lo > 1 {
             Stage::Grid { lo, hi }
+        } else if lo == 0 && !self.zero_flown {
+            Stage::Zero { hi }
+        } else if hi == self.last && !self.top_flown {
+            Stage::Top { lo }
         } else {
             self.bisecting(self.grid(lo), self.grid(hi), self.grid(lo))
         }
@@ -378,5 +404,80 @@ impl Searching {
             first_unstable_s,
             trials: self.trials,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs a search against a loop stable exactly below `margin_s`; returns the delays flown
+    /// and where it ended.
+    fn against(margin_s: f64, search: &Search) -> (Vec<f64>, Stage) {
+        let mut s = Searching::new(search);
+        let mut flown = Vec::new();
+        while let Some(d) = s.next() {
+            assert!(flown.len() < 100, "the search does not end");
+            flown.push(d);
+            s.advance(d, d < margin_s);
+        }
+        (flown, s.stage)
+    }
+
+    const PAPER: Search = Search {
+        max_s: 0.6,
+        grid_s: 0.01,
+        resolution_s: 0.005,
+    };
+
+    /// The margin found, rounded to the microsecond, and whether it is censored.
+    fn margin(stage: Stage) -> (f64, bool) {
+        let Stage::Done {
+            margin_s, censored, ..
+        } = stage
+        else {
+            panic!("not done: {stage:?}");
+        };
+        ((margin_s * 1e6).round() / 1e6, censored)
+    }
+
+    #[test]
+    fn a_margin_inside_the_range_flies_neither_end() {
+        for true_margin in [0.0123, 0.0871, 0.155, 0.3333, 0.5801] {
+            let (flown, stage) = against(true_margin, &PAPER);
+            let (m, censored) = margin(stage);
+            assert!(!censored);
+            assert!(m < true_margin && true_margin <= m + PAPER.resolution_s + 1e-12);
+            assert!(!flown.contains(&0.0) && !flown.contains(&0.6), "{flown:?}");
+            assert!(flown.len() <= 8, "{} runs: {flown:?}", flown.len());
+        }
+    }
+
+    #[test]
+    fn the_ends_fly_when_the_bracket_reaches_them() {
+        // Unstable everywhere: the margin is 0, found by flying delay 0 last.
+        let (flown, stage) = against(0.0, &PAPER);
+        assert_eq!(margin(stage), (0.0, false));
+        assert_eq!(flown.last(), Some(&0.0));
+        // Stable up to 3 ms: the bracket reaches delay 0, then bisects to the resolution.
+        let (flown, stage) = against(0.003, &PAPER);
+        assert!(flown.contains(&0.0));
+        assert_eq!(margin(stage), (0.0, false));
+        // Stable everywhere: censored at the largest grid delay.
+        let (flown, stage) = against(1.0, &PAPER);
+        assert_eq!(margin(stage), (0.6, true));
+        assert_eq!(flown.last(), Some(&0.6));
+        // Stable up to 595 ms: the top flies, unstable, then the last grid step is bisected.
+        let (_, stage) = against(0.595, &PAPER);
+        assert_eq!(margin(stage), (0.59, false));
+        // A grid of one step.
+        let one = Search {
+            max_s: 0.01,
+            grid_s: 0.01,
+            resolution_s: 0.005,
+        };
+        assert_eq!(margin(against(1.0, &one).1), (0.01, true));
+        assert_eq!(margin(against(0.0, &one).1), (0.0, false));
+        assert_eq!(margin(against(0.007, &one).1), (0.005, false));
     }
 }
