@@ -240,7 +240,10 @@ impl Tracking<f64> for Scalar<'_> {
         self.s[k]
     }
     fn s_norm(&self) -> f64 {
-        self.s.iter().map(|s| s * s).sum::<f64>().sqrt()
+        match self.s {
+            [s] => s.abs(),
+            s => s.iter().map(|s| s * s).sum::<f64>().sqrt(),
+        }
     }
     fn w_theta_phi(&self, k: usize) -> f64 {
         self.w_theta_phi[k]

@@ -17,8 +17,12 @@
 //! it leaves [δ 1e-6, δ 1e3], which keeps the twin in the linear regime and above rounding;
 //! the log of the rescalings is kept, so [`Sample::twin_growth`] is the perturbation's whole
 //! growth since it was injected.
+//!
+//! It computes every number in the batched kernel's order, with fused multiply-adds
+//! (`f64::mul_add`) where the kernel has them, so that both fly the same runs to the bit
+//! (`tests/it/kernel.rs`).
 
-use nalgebra::{DMatrix, DMatrixView, DVectorView, DVectorViewMut};
+use nalgebra::DMatrix;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -124,14 +128,16 @@ impl Loop {
         }
         d.basis.eval(&d.x_meas, &mut d.phi);
         let design = &flight.model.design;
-        let x = DVectorView::from_slice(&d.x_meas, n);
-        let phi = DVectorView::from_slice(&d.phi, m);
-        let theta = DMatrixView::from_slice(&self.y[2 * n..2 * n + m * p], m, p);
-        let mut u = DVectorViewMut::from_slice(&mut self.u, p);
-        u.gemv(-1.0, &design.kx, &x, 0.0);
-        u.gemv_tr(-1.0, &theta, &phi, 1.0);
-        for (u, k) in u.iter_mut().zip(design.kr.column(0).iter()) {
-            *u += k * r;
+        let theta = &self.y[2 * n..2 * n + m * p];
+        for (k, u) in self.u.iter_mut().enumerate() {
+            *u = 0.0;
+            for (j, x) in d.x_meas.iter().enumerate() {
+                *u = x.mul_add(-design.kx[(k, j)], *u);
+            }
+            for (j, phi) in d.phi.iter().enumerate() {
+                *u -= theta[j + k * m] * phi;
+            }
+            *u = r.mul_add(design.kr[(k, 0)], *u);
         }
         flight.actuator.apply(&mut self.u, &self.u_last, dt);
         self.u_last.copy_from_slice(&self.u);
@@ -256,7 +262,7 @@ impl Loop {
         let blend = |own: &mut [f64], base: &[f64]| {
             own.iter_mut()
                 .zip(base)
-                .for_each(|(o, b)| *o = b + scale * (*o - b));
+                .for_each(|(o, b)| *o = scale.mul_add(*o - b, *b));
         };
         blend(&mut self.y, &base.y);
         blend(&mut self.u_last, &base.u_last);
@@ -314,7 +320,7 @@ impl<'a> Run<'a> {
     fn inject_twin(&mut self) {
         self.twin.clone_from(&self.primary);
         let n = self.primary.dyn_.dims.n;
-        let along = self.twin_size / (n as f64).sqrt();
+        let along = self.twin_size * (1.0 / (n as f64).sqrt());
         self.twin.y[..n].iter_mut().for_each(|x| *x += along);
         self.twin_log_scale = 0.0;
         self.twin_injected_at = self.twin_distance();
@@ -329,16 +335,21 @@ impl<'a> Run<'a> {
     fn twin_distance(&self) -> f64 {
         let Layout { n, m, p } = self.primary.dyn_.dims;
         let (twin, loop_) = (&self.twin.y, &self.primary.y);
-        let mut d2 = 0.0;
+        let mut d2 = 0.0f64;
         for i in 0..n {
             for j in 0..n {
-                d2 += (twin[i] - loop_[i]) * self.lyapunov_p[(i, j)] * (twin[j] - loop_[j]);
+                d2 = ((twin[i] - loop_[i]) * self.lyapunov_p[(i, j)])
+                    .mul_add(twin[j] - loop_[j], d2);
             }
         }
         if self.flight.controller.is_adaptive() {
             let t0 = 2 * n;
-            let theta2: f64 = (t0..t0 + m * p).map(|i| (twin[i] - loop_[i]).powi(2)).sum();
-            d2 += theta2 / self.flight.controller.gain.gamma0;
+            let mut theta2 = 0.0f64;
+            for i in t0..t0 + m * p {
+                let d = twin[i] - loop_[i];
+                theta2 = d.mul_add(d, theta2);
+            }
+            d2 += theta2 * (1.0 / self.flight.controller.gain.gamma0);
         }
         d2.max(0.0).sqrt()
     }
@@ -352,8 +363,8 @@ impl<'a> Run<'a> {
         }
         self.twin_now = self.twin_distance();
         let (lo, hi) = TWIN_BAND;
-        let ratio = self.twin_now / self.twin_injected_at;
-        if ratio > hi || (ratio < lo && self.twin_now > 0.0) {
+        let ratio = self.twin_now * (1.0 / self.twin_injected_at);
+        if ratio > hi || (ratio <= lo && self.twin_now > 0.0) {
             let scale = 1.0 / ratio;
             self.twin.rescale_from(&self.primary, scale);
             self.twin_log_scale -= scale.ln();
@@ -363,7 +374,8 @@ impl<'a> Run<'a> {
 
     /// Growth of the twin's distance since injection, as a natural log.
     fn twin_growth(&self) -> f64 {
-        (self.twin_now.max(f64::MIN_POSITIVE) / self.twin_injected_at).ln() + self.twin_log_scale
+        (self.twin_now.max(f64::MIN_POSITIVE) * (1.0 / self.twin_injected_at)).ln()
+            + self.twin_log_scale
     }
 
     /// Draws this step's measurement noise, once for both copies; false without noise.

@@ -4,7 +4,7 @@
 //! Over a step the plant input u(t - td), Θ* and the measurement noise are held; the
 //! integrator advances x, xm, Θ and Γ together.
 
-use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVectorView, DVectorViewMut};
+use nalgebra::{DMatrix, DMatrixView};
 
 use super::{Command, Flight, System};
 use crate::law::gain::{gamma_times, norm2, quadratic};
@@ -149,18 +149,19 @@ impl Dynamics {
         for (e, (xm, x)) in self.e.iter_mut().zip(y[n..2 * n].iter().zip(x)) {
             *e = xm - x;
         }
-        let e = DVectorView::from_slice(&self.e, n);
-        DVectorViewMut::from_slice(&mut self.s, p).gemv_tr(1.0, &self.pb, &e, 0.0);
-        let theta = DMatrixView::from_slice(&y[2 * n..2 * n + m * p], m, p);
-        let phi = DVectorView::from_slice(&self.phi, m);
-        let mut theta_phi = DVectorViewMut::from_slice(&mut self.theta_phi, p);
-        theta_phi.gemv_tr(1.0, &theta, &phi, 0.0);
-        DVectorViewMut::from_slice(&mut self.w_theta_phi, p).gemv_tr(
-            1.0,
-            &self.w,
-            &DVectorView::from_slice(&self.theta_phi, p),
-            0.0,
-        );
+        let theta = &y[2 * n..2 * n + m * p];
+        for k in 0..p {
+            // s = Bᵀ P e and Θᵀ Φ, fused multiply-adds in the kernel's order.
+            self.s[k] = (0..n).fold(0.0, |s, i| self.e[i].mul_add(self.pb[(i, k)], s));
+            self.theta_phi[k] = (0..m).fold(0.0, |s, j| theta[j + k * m].mul_add(self.phi[j], s));
+        }
+        for k in 0..p {
+            self.w_theta_phi[k] = if p == 1 {
+                self.w[(0, 0)] * self.theta_phi[0]
+            } else {
+                (0..p).fold(0.0, |s, l| self.w[(l, k)].mul_add(self.theta_phi[l], s))
+            };
+        }
     }
 
     /// The bound on the plant's and the reference model's own |λ|.
@@ -230,34 +231,27 @@ impl Dynamics {
 impl System for Dynamics {
     fn derivative(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
         let Layout { n, m, p } = self.dims;
-        let x = DVectorView::from_slice(&y[..n], n);
-        let xm = DVectorView::from_slice(&y[n..2 * n], n);
-        let theta = DMatrixView::from_slice(&y[2 * n..2 * n + m * p], m, p);
+        let (x, xm) = (&y[..n], &y[n..2 * n]);
+        let theta = &y[2 * n..2 * n + m * p];
         let gamma = DMatrixView::from_slice(&y[2 * n + m * p..], m, m);
         let (dx, rest) = dy.split_at_mut(n);
         let (dxm, rest) = rest.split_at_mut(n);
         let (dtheta, dgamma) = rest.split_at_mut(m * p);
         self.basis.eval(&y[..n], &mut self.phi_true);
 
-        // Plant: ẋ = A x + B [u(t - td) + Θ*ᵀ Φ(x)].
-        let mut up = DVectorViewMut::from_slice(&mut self.up, p);
-        up.copy_from_slice(&self.u_plant);
-        up.gemv_tr(
-            1.0,
-            &self.theta_star,
-            &DVectorView::from_slice(&self.phi_true, m),
-            1.0,
-        );
-        let mut dx = DVectorViewMut::from_slice(dx, n);
-        dx.gemv(1.0, &self.a, &x, 0.0);
-        dx.gemv(1.0, &self.b, &up, 1.0);
-
+        // Plant: ẋ = A x + B [u(t - td) + Θ*ᵀ Φ(x)], fused multiply-adds in the kernel's order.
+        for k in 0..p {
+            self.up[k] = (0..m).fold(self.u_plant[k], |s, j| {
+                self.theta_star[(j, k)].mul_add(self.phi_true[j], s)
+            });
+        }
         // Reference model: ẋm = Am xm + Bm r, the command on the first input.
-        let mut dxm = DVectorViewMut::from_slice(dxm, n);
-        dxm.gemv(1.0, &self.am, &xm, 0.0);
         let r = self.command.value(t);
-        for (d, b) in dxm.iter_mut().zip(&self.bm0) {
-            *d += b * r;
+        for i in 0..n {
+            let ax = (0..n).fold(0.0, |s, j| x[j].mul_add(self.a[(i, j)], s));
+            dx[i] = (0..p).fold(ax, |s, k| self.up[k].mul_add(self.b[(i, k)], s));
+            let amxm = (0..n).fold(0.0, |s, j| xm[j].mul_add(self.am[(i, j)], s));
+            dxm[i] = r.mul_add(self.bm0[i], amxm);
         }
 
         if !self.law.adapts() {
@@ -296,12 +290,15 @@ impl System for Dynamics {
         // Θ̇ = -Γn (Φ gᵀ + c Θ), Γn the (possibly normalized) gain, c the leakage.
         gamma_times(gamma_at(self.dims, y), &self.phi, &mut self.gphi);
         let scale = normalization::factor(self.normalization_r, &self.phi);
-        let gphi = DVectorView::from_slice(&self.gphi, m);
-        let g = DVectorView::from_slice(&self.g, p);
-        let mut dtheta = DMatrixViewMut::from_slice(dtheta, m, p);
-        dtheta.ger(-scale, &gphi, &g, 0.0);
-        if leakage != 0.0 {
-            dtheta.gemm(-scale * leakage, &gamma, &theta, 1.0);
+        for k in 0..p {
+            for i in 0..m {
+                let mut d = -(scale * self.gphi[i] * self.g[k]);
+                if law.leaks() {
+                    let gt = (0..m).fold(0.0, |s, j| gamma[(i, j)].mul_add(theta[j + k * m], s));
+                    d = (-(scale * leakage)).mul_add(gt, d);
+                }
+                dtheta[i + k * m] = d;
+            }
         }
 
         // Γ̇ of the covariance update (eq. 12 or 39), at the rate projection (eq. 38) set; its

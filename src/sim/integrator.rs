@@ -72,7 +72,9 @@ impl Stepper {
         let tmp = &mut self.tmp;
         sys.derivative(t, y, k1);
         if self.method == Integrator::Euler {
-            y.iter_mut().zip(k1.iter()).for_each(|(y, k)| *y += h * k);
+            y.iter_mut()
+                .zip(k1.iter())
+                .for_each(|(y, k)| *y = h.mul_add(*k, *y));
             return;
         }
         let half = 0.5 * h;
@@ -82,9 +84,10 @@ impl Stepper {
         sys.derivative(t + half, tmp, k3);
         combine(tmp, y, h, k3);
         sys.derivative(t + h, tmp, k4);
-        let sixth = h / 6.0;
+        let sixth = h * (1.0 / 6.0);
         for i in 0..y.len() {
-            y[i] += sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+            let total = 2.0f64.mul_add(k2[i] + k3[i], k1[i]) + k4[i];
+            y[i] = sixth.mul_add(total, y[i]);
         }
     }
 }
@@ -92,7 +95,7 @@ impl Stepper {
 /// out = y + h k
 fn combine(out: &mut [f64], y: &[f64], h: f64, k: &[f64]) {
     for ((o, y), k) in out.iter_mut().zip(y).zip(k) {
-        *o = y + h * k;
+        *o = h.mul_add(*k, *y);
     }
 }
 

@@ -12,7 +12,7 @@ use adaptmc::sim::{Command, Flight, Integrator, SimConfig};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::kernel::{differences, unstable};
+use super::kernel::differences;
 
 /// Θ̇ = -Γ (Φ eᵀ P B + (σ + μ ‖eᵀ P B‖) Θ).
 struct SigmaEMod;
@@ -84,19 +84,11 @@ fn a_law_defined_in_a_test_flies_in_the_kernel_as_in_the_oracle() {
         f.controller.validate(&model).unwrap();
     }
     let kernel = measure_all(&flights, &config);
-    let mut apart = 0;
     for (f, k) in flights.iter().zip(&kernel) {
         let oracle = measure_scalar(f, &config, &mut ());
-        let tolerance = if unstable(oracle.outcome) { 1e-6 } else { 1e-9 };
-        if differences(&oracle, k, tolerance).is_empty() {
-            continue;
-        }
-        // As in the kernel's own test: a run that meets e-mod's |e'PB| a step apart.
-        let loose = differences(&oracle, k, 1e-2);
-        assert!(loose.is_empty(), "{}: {}", f.controller, loose.join("; "));
-        apart += 1;
+        let d = differences(&oracle, k, 1e-9);
+        assert!(d.is_empty(), "{}: {}", f.controller, d.join("; "));
     }
-    assert!(apart <= 2, "{apart} of {} runs apart", flights.len());
     // Θ moved under it in every run.
     assert!(
         kernel
@@ -127,8 +119,10 @@ fn a_law_defined_in_a_test_is_the_library_laws_it_generalizes() {
             measure_scalar(&b, &config, &mut ()),
         );
         assert!(identical(&sa, &sb), "{ours} vs {theirs} (scalar)");
-        // The kernel is not the oracle in disguise: they round differently.
-        assert!(!identical(&sa, &batched[0]));
+        // And the kernel flies what the oracle flies (bit for bit in their samples, see
+        // tests/it/kernel.rs).
+        let d = differences(&sa, &batched[0], 1e-9);
+        assert!(d.is_empty(), "{ours}: {}", d.join("; "));
     }
     // The margin search flies it too.
     let settings = Search {

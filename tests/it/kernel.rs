@@ -5,7 +5,7 @@
 use adaptmc::law::{
     Controller, Covariance, EMod, Gain, GainUpdate, Law, Mrac, NoAdaptation, Ocm, Reset, SigmaMod,
 };
-use adaptmc::metrics::{Outcome, RunMetrics, measure_all, measure_scalar};
+use adaptmc::metrics::{RunMetrics, measure_all, measure_scalar};
 use adaptmc::model::{Basis, Model, Plant};
 use adaptmc::sim::{
     Actuator, Command, Flight, Integrator, SensorNoise, SimConfig, UncertaintyChange,
@@ -163,12 +163,10 @@ fn scenario(rng: &mut impl Rng, i: usize, duration: f64) -> Flight {
     f
 }
 
-/// Whether a run's outcome grows every difference, rounding included, at its own rate.
-pub(super) fn unstable(outcome: Outcome) -> bool {
-    matches!(
-        outcome,
-        Outcome::GrowingOscillation | Outcome::Diverged | Outcome::Undecided | Outcome::NonFinite
-    )
+/// The test's 1,080 random flights.
+fn scenarios(duration: f64) -> Vec<Flight> {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    (0..1080).map(|i| scenario(&mut rng, i, duration)).collect()
 }
 
 /// Whether two runs agree to `rel` on every metric and their outcome.
@@ -182,17 +180,6 @@ pub(super) fn differences(a: &RunMetrics, b: &RunMetrics, rel: f64) -> Vec<Strin
     }
     for name in RunMetrics::NAMES {
         let (x, y) = (a.get(name).unwrap(), b.get(name).unwrap());
-        if name.starts_with("growth_rate") {
-            // The twin's distance is the difference of two states 1e-6 of their size apart, so
-            // it carries ε / 1e-6 ≈ 1e-10 of relative rounding a step, which fused and unfused
-            // multiply-adds round differently: its rates are compared to 1e-6 /s, 2,000 times
-            // finer than the verdict's tolerance (or to `rel`, if that is coarser).
-            let tolerance = 1e-6f64.max(rel * x.abs().max(y.abs()));
-            if !((x.is_nan() && y.is_nan()) || (x - y).abs() <= tolerance) {
-                out.push(format!("{name} {x} vs {y}"));
-            }
-            continue;
-        }
         if !close(x, y) {
             out.push(format!("{name} {x} vs {y}"));
         }
@@ -219,53 +206,22 @@ pub(super) fn differences(a: &RunMetrics, b: &RunMetrics, rel: f64) -> Vec<Strin
 fn the_kernel_flies_what_the_scalar_simulator_flies() {
     let duration = 12.0;
     let config = SimConfig::new(duration, 0.001, Integrator::Rk4).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(8);
-    let flights: Vec<Flight> = (0..1080).map(|i| scenario(&mut rng, i, duration)).collect();
+    let flights = scenarios(duration);
     assert!(flights.iter().any(|f| f.model.plant.m() == 4));
     let batched = measure_all(&flights, &config);
-    let mut apart = Vec::new();
     let mut wrong = Vec::new();
     for (i, (f, b)) in flights.iter().zip(&batched).enumerate() {
         let oracle = measure_scalar(f, &config, &mut ());
-        // An unstable loop grows every difference, rounding included, at its own rate, so two
-        // implementations that round differently (fused multiply-adds) part at that rate.
-        let unstable = unstable(oracle.outcome);
-        let tight = differences(&oracle, b, if unstable { 1e-6 } else { 1e-9 });
-        if tight.is_empty() {
-            continue;
-        }
-        let run = format!("flight {i} ({} {})", f.controller, oracle.outcome.as_str());
-        // The kernel does not yet round as the scalar simulator does, operation for operation:
-        // where a run passes a non-smooth event (a projection onto R0, a reset, e-mod's |e'PB|)
-        // at a step apart, its numbers part by more than rounding. Such runs are few, keep
-        // their outcome and stay within 1 %.
-        // A run that blows up has no numbers to agree on beyond its outcome and when it
-        // stopped.
-        let loose = if oracle.outcome == Outcome::NonFinite {
-            let (x, y) = (oracle.t_end_s, b.t_end_s);
-            let mut d = Vec::new();
-            if oracle.outcome != b.outcome || (x - y).abs() > 1e-2 * x.max(y) {
-                d.push(format!(
-                    "{:?} at {x} s vs {:?} at {y} s",
-                    oracle.outcome, b.outcome
-                ));
-            }
-            d
-        } else {
-            differences(&oracle, b, 1e-2)
-        };
-        if oracle.outcome != b.outcome || !loose.is_empty() {
-            wrong.push(format!("{run}: {}", loose.join("; ")));
-        } else {
-            apart.push(run);
+        let d = differences(&oracle, b, 1e-9);
+        if !d.is_empty() {
+            wrong.push(format!(
+                "flight {i} ({} {}): {}",
+                f.controller,
+                oracle.outcome.as_str(),
+                d.join("; ")
+            ));
         }
     }
-    eprintln!(
-        "{} of {} runs agree only to 1 %:\n{}",
-        apart.len(),
-        flights.len(),
-        apart.join("\n")
-    );
     assert!(
         wrong.is_empty(),
         "{} of {} differ:\n{}",
@@ -273,13 +229,49 @@ fn the_kernel_flies_what_the_scalar_simulator_flies() {
         flights.len(),
         wrong.join("\n")
     );
-    assert!(
-        apart.len() * 50 <= flights.len(),
-        "{} of {} agree only to 1 %:\n{}",
-        apart.len(),
-        flights.len(),
-        apart.join("\n")
-    );
+}
+
+/// Every number of a sample, in order.
+#[derive(Default)]
+struct Trace(Vec<Vec<f64>>);
+
+impl adaptmc::sim::Observer for Trace {
+    fn observe(&mut self, s: &adaptmc::sim::Sample<'_>) {
+        let mut v = vec![s.t, s.r, s.gamma_scale, s.twin_growth, s.stiffness];
+        for part in [s.x, s.xm, s.u, s.u_plant, s.theta, s.gamma, s.theta_star] {
+            v.extend_from_slice(part);
+        }
+        self.0.push(v);
+    }
+}
+
+/// The kernel and the scalar simulator compute every number of the state with the same IEEE
+/// operations in the same order (fused multiply-adds where the kernel has them), so they fly
+/// the same samples to the bit: the state, the control, the twin's growth, the stiffness
+/// estimate, and so every discrete decision (sub-steps, projection, resets, stops).
+#[test]
+fn the_kernel_flies_the_scalar_simulators_samples_bit_for_bit() {
+    let duration = 12.0;
+    let config = SimConfig::new(duration, 0.001, Integrator::Rk4).unwrap();
+    let mut apart = Vec::new();
+    for (i, f) in scenarios(duration).iter().enumerate().step_by(4) {
+        let (mut a, mut b) = (Trace::default(), Trace::default());
+        measure_scalar(f, &config, &mut a);
+        adaptmc::metrics::measure(f, &config, &mut b);
+        let same = |x: &f64, y: &f64| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
+        let first = a.0.iter().zip(&b.0).position(|(sa, sb)| {
+            sa.len() != sb.len() || !sa.iter().zip(sb).all(|(x, y)| same(x, y))
+        });
+        if a.0.len() != b.0.len() || first.is_some() {
+            apart.push(format!(
+                "flight {i} ({}): {} and {} samples, first apart at {first:?}",
+                f.controller,
+                a.0.len(),
+                b.0.len()
+            ));
+        }
+    }
+    assert!(apart.is_empty(), "{}", apart.join("\n"));
 }
 
 #[test]
