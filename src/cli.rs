@@ -23,6 +23,19 @@ pub enum Command {
     /// Run a campaign: sample its scenarios, fly every controller on each in parallel, and
     /// write the runs and summary tables (Parquet) to a run directory.
     Run(RunArgs),
+    /// Say whether a run directory is complete, partial (which scenarios are missing) or
+    /// sharded (which shards are missing), verifying every part's checksum: exit 0 complete and
+    /// intact, 1 incomplete, 2 damaged.
+    Status {
+        /// A run directory written by `adaptmc run`.
+        dir: PathBuf,
+    },
+    /// Write the summary and comparisons of a run whose shards are all complete (the last
+    /// shard to finish does this itself), reading the parts' columns from disk.
+    Merge {
+        /// A run directory written by `adaptmc run --shard`.
+        dir: PathBuf,
+    },
     /// Check a campaign file without running it.
     Validate {
         /// The campaign file (TOML).
@@ -97,6 +110,31 @@ pub struct RunArgs {
     /// Print nothing but errors (no progress, no summary).
     #[arg(long)]
     pub quiet: bool,
+    /// Finish the run in --out that was interrupted (a signal, a full disk, a kill): checks
+    /// that the campaign file, seed and samples are the ones it started with, verifies its
+    /// parts and flies only the missing scenarios.
+    #[arg(long, requires = "out")]
+    pub resume: bool,
+    /// Fly only shard K of N (0 <= K < N) of the scenarios into --out, which every shard
+    /// shares; the last shard to finish merges the run. Without the flag, the shard comes
+    /// from SLURM_ARRAY_TASK_ID (less SLURM_ARRAY_TASK_MIN) of SLURM_ARRAY_TASK_COUNT, or from
+    /// Kubernetes' JOB_COMPLETION_INDEX of ADAPTMC_SHARD_COUNT, when they are set.
+    #[arg(long, value_name = "K/N", value_parser = parse_shard)]
+    pub shard: Option<(u64, u64)>,
+}
+
+/// `K/N` with 0 <= K < N.
+fn parse_shard(text: &str) -> Result<(u64, u64), String> {
+    let bad = || format!("{text:?}: give the shard as K/N with 0 <= K < N, like 0/4");
+    let (k, n) = text.split_once('/').ok_or_else(bad)?;
+    let (k, n): (u64, u64) = (
+        k.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if n == 0 || k >= n {
+        return Err(bad());
+    }
+    Ok((k, n))
 }
 
 #[derive(Debug, Args)]

@@ -3,7 +3,6 @@
 //! controllers on the same scenarios.
 
 use crate::metrics::{Outcome, RunMetrics};
-use crate::run::RunResult;
 use crate::stats::{clopper_pearson, mcnemar_exact, median_paired_difference, quantiles};
 
 /// Metrics whose quantiles the summary reports: every scalar metric of a run, and the delay
@@ -54,50 +53,44 @@ pub struct ControllerSummary {
     pub quantiles: Vec<Vec<Option<f64>>>,
 }
 
-/// Collects the runs of one controller.
+/// The runs of one controller, counted as the runs table is read back in scenario order.
 #[derive(Clone, Debug, Default)]
-pub struct Accumulator {
+pub struct Counts {
     runs: u64,
     failures: u64,
     outcomes: [u64; OUTCOMES.len()],
     delay_margin_censored: u64,
-    /// Per metric of [`METRICS`], the values in scenario order (NaN where it does not apply).
-    values: Vec<Vec<f64>>,
     /// Whether each run failed, in scenario order.
     failed: Vec<bool>,
 }
 
-impl Accumulator {
-    pub fn add(&mut self, run: &RunResult) {
-        if self.values.is_empty() {
-            self.values = vec![Vec::new(); METRICS.len()];
-        }
+impl Counts {
+    pub fn add(&mut self, failed: bool, outcome: Outcome, censored: bool) {
         self.runs += 1;
-        self.failures += u64::from(run.failure.is_some());
-        self.failed.push(run.failure.is_some());
-        self.delay_margin_censored += u64::from(run.delay_margin.is_some_and(|(_, c)| c));
+        self.failures += u64::from(failed);
+        self.failed.push(failed);
+        self.delay_margin_censored += u64::from(censored);
         let i = OUTCOMES
             .iter()
-            .position(|o| *o == run.metrics.outcome)
+            .position(|o| *o == outcome)
             .expect("every outcome is listed");
         self.outcomes[i] += 1;
-        for (values, name) in self.values.iter_mut().zip(METRICS) {
-            // Quantiles skip NaN: metrics that do not apply to a run leave it out.
-            values.push(run.value(name).unwrap_or(f64::NAN));
-        }
     }
 
-    /// The summary at `confidence` (two-sided Clopper–Pearson).
-    pub fn finish(&self, controller: &str, confidence: f64) -> ControllerSummary {
+    pub fn runs(&self) -> u64 {
+        self.runs
+    }
+
+    /// The summary at `confidence` (two-sided Clopper–Pearson), with the quantiles of each
+    /// of [`METRICS`] (from [`metric_quantiles`]).
+    pub fn finish(
+        &self,
+        controller: &str,
+        confidence: f64,
+        quantiles: Vec<Vec<Option<f64>>>,
+    ) -> ControllerSummary {
         let (lower, upper) =
             clopper_pearson(self.failures, self.runs, confidence).unwrap_or((f64::NAN, f64::NAN));
-        let qs: Vec<f64> = QUANTILES.iter().map(|(_, q)| *q).collect();
-        let quantiles = (0..METRICS.len())
-            .map(|i| {
-                let values = self.values.get(i).map_or(&[][..], Vec::as_slice);
-                quantiles(values, &qs)
-            })
-            .collect();
         ControllerSummary {
             controller: controller.to_string(),
             runs: self.runs,
@@ -116,6 +109,16 @@ impl Accumulator {
         }
     }
 }
+
+/// The quantiles of [`QUANTILES`] of one metric's values (NaN where it does not apply,
+/// skipped).
+pub fn metric_quantiles(values: &[f64]) -> Vec<Option<f64>> {
+    let qs: Vec<f64> = QUANTILES.iter().map(|(_, q)| *q).collect();
+    quantiles(values, &qs)
+}
+
+/// Metrics whose paired differences the comparisons report.
+pub const PAIRED_METRICS: [&str; 2] = ["delay_margin_ms", "ise_theta"];
 
 /// Two controllers compared on the same scenarios (common random numbers).
 #[derive(Clone, Debug, PartialEq)]
@@ -142,28 +145,23 @@ impl ControllerSummary {
     }
 }
 
-impl Accumulator {
-    fn metric(&self, name: &str) -> &[f64] {
-        let i = METRICS
-            .iter()
-            .position(|n| *n == name)
-            .expect("a listed metric");
-        self.values.get(i).map_or(&[], Vec::as_slice)
-    }
-}
-
-/// Compares every two controllers; `names` go with `accumulators`.
-pub fn compare_pairs(names: &[String], accumulators: &[Accumulator]) -> Vec<PairComparison> {
+/// Compares every two controllers: `counts` and `paired` (each controller's values of
+/// [`PAIRED_METRICS`], in scenario order) go with `names`.
+pub fn compare_pairs(
+    names: &[String],
+    counts: &[Counts],
+    paired: &[[Vec<f64>; PAIRED_METRICS.len()]],
+) -> Vec<PairComparison> {
     let mut pairs = Vec::new();
-    for i in 0..accumulators.len() {
-        for j in i + 1..accumulators.len() {
-            let (a, b) = (&accumulators[i], &accumulators[j]);
+    for i in 0..counts.len() {
+        for j in i + 1..counts.len() {
+            let (a, b) = (&counts[i], &counts[j]);
             let pair = a.failed.iter().zip(&b.failed);
             let count = |f: fn(bool, bool) -> bool| {
                 pair.clone().filter(|(x, y)| f(**x, **y)).count() as u64
             };
             let (only_a, only_b) = (count(|x, y| x && !y), count(|x, y| !x && y));
-            let median = |name| median_paired_difference(a.metric(name), b.metric(name));
+            let median = |k: usize| median_paired_difference(&paired[i][k], &paired[j][k]);
             pairs.push(PairComparison {
                 a: names[i].clone(),
                 b: names[j].clone(),
@@ -172,8 +170,8 @@ pub fn compare_pairs(names: &[String], accumulators: &[Accumulator]) -> Vec<Pair
                 only_a_failed: only_a,
                 only_b_failed: only_b,
                 mcnemar_p: mcnemar_exact(only_a, only_b),
-                median_diff_delay_margin_ms: median("delay_margin_ms"),
-                median_diff_ise_theta: median("ise_theta"),
+                median_diff_delay_margin_ms: median(0),
+                median_diff_ise_theta: median(1),
             });
         }
     }

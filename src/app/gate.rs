@@ -10,7 +10,7 @@ use super::{EXIT_OK, json_number};
 use crate::campaign::file::GateSpec;
 use crate::cli::{GateArgs, PlanArgs};
 use crate::gate::{self, MissingBaseline, Rule, Suite, Verdict, junit_xml};
-use crate::run::read_manifest;
+use crate::run::open_complete;
 use crate::table::read::RunsTable;
 
 /// A rules file: `[[gate]]` tables and nothing else.
@@ -48,20 +48,10 @@ pub fn run(args: &GateArgs) -> Result<u8> {
         .clone()
         .unwrap_or_else(|| args.dir.join("campaign.toml"));
     let rules = load_rules(&rules_path)?;
-    let manifest = read_manifest(&args.dir)?;
-    if manifest.status != crate::run::manifest::STATUS_COMPLETE {
-        bail!(
-            "{} is a {} run; gate a complete run",
-            args.dir.display(),
-            manifest.status
-        );
-    }
-    let current = RunsTable::read(&args.dir)?;
+    let (manifest, parts) = open_complete(&args.dir)?;
+    let current = RunsTable::read(&parts)?;
     let baseline = match &args.baseline {
-        Some(dir) => {
-            read_manifest(dir)?;
-            Some(RunsTable::read(dir)?)
-        }
+        Some(dir) => Some(RunsTable::read(&open_complete(dir)?.1)?),
         None => None,
     };
     let verdicts = gate::evaluate(&rules, &current, baseline.as_ref(), MissingBaseline::Error)?;

@@ -9,7 +9,9 @@ mod nightly;
 mod replay;
 mod reproduce;
 mod run;
+mod signals;
 mod simulate;
+mod status;
 
 use anyhow::Result;
 
@@ -26,6 +28,8 @@ pub const EXIT_ERROR: u8 = 2;
 pub fn run(cli: Cli) -> Result<u8> {
     match cli.command {
         Command::Run(args) => run::run(&args),
+        Command::Status { dir } => status::status(&dir),
+        Command::Merge { dir } => status::merge(&dir),
         Command::Validate { file } => run::validate(&file),
         Command::Replay(args) => replay::run(&args),
         Command::Columns => columns::run(),

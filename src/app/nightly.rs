@@ -6,12 +6,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 
 use super::gate::print_verdicts;
-use super::run::fresh_dir;
 use crate::campaign::Campaign;
 use crate::cli::NightlyArgs;
 use crate::gate::{self, Check, MissingBaseline, Rule, Status, Suite, Verdict, junit_xml};
-use crate::run::manifest::STATUS_COMPLETE;
-use crate::run::{self, ProgressMode, RunOptions, read_manifest};
+use crate::run::{self, ProgressMode, RunOptions, open_complete};
 use crate::table::read::RunsTable;
 
 pub fn run(args: &NightlyArgs) -> Result<u8> {
@@ -38,20 +36,22 @@ pub fn run(args: &NightlyArgs) -> Result<u8> {
                 check: Check::Regression { confidence: 0.95 },
             });
         }
-        let out = fresh_dir(&root.join(&date));
+        let out = run::dir::claim_fresh(&root.join(&date))?;
         let options = RunOptions {
-            out: out.clone(),
-            run_id: run::new_run_id(),
             threads: args.threads.map(|t| t as usize),
             progress: if args.quiet {
                 ProgressMode::Quiet
             } else {
                 ProgressMode::Auto
             },
+            ..RunOptions::new(out.clone(), run::new_run_id())
         };
         run::run(&campaign, &options)?;
-        let current = RunsTable::read(&out)?;
-        let base = baseline.as_deref().map(RunsTable::read).transpose()?;
+        let current = RunsTable::read(&open_complete(&out)?.1)?;
+        let base = baseline
+            .as_deref()
+            .map(|b| -> Result<RunsTable> { Ok(RunsTable::read(&open_complete(b)?.1)?) })
+            .transpose()?;
         let verdicts = gate::evaluate(&rules, &current, base.as_ref(), MissingBaseline::Skip)?;
         println!(
             "{}",
@@ -114,8 +114,8 @@ fn previous_run(root: &Path) -> Result<Option<PathBuf>> {
         .filter_map(Result::ok)
         .map(|e| e.path())
         .filter_map(|dir| {
-            let m = read_manifest(&dir).ok()?;
-            (m.status == STATUS_COMPLETE).then(|| (format!("{} {}", m.started_utc, m.run_id), dir))
+            let (m, _) = open_complete(&dir).ok()?;
+            Some((format!("{} {}", m.started_utc, m.run_id), dir))
         })
         .collect();
     runs.sort();

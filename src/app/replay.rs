@@ -7,7 +7,7 @@ use serde_json::json;
 use super::{EXIT_OK, metrics_json};
 use crate::campaign::Campaign;
 use crate::cli::ReplayArgs;
-use crate::run::{RUNS_FILE, fly_one, read_manifest};
+use crate::run::{fly_one, open_complete};
 use crate::table::Trace;
 use crate::table::runs::{COLUMNS, Row, batch, find_row};
 
@@ -15,7 +15,7 @@ use crate::table::runs::{COLUMNS, Row, batch, find_row};
 const EXIT_MISMATCH: u8 = 1;
 
 pub fn run(args: &ReplayArgs) -> Result<u8> {
-    let manifest = read_manifest(&args.dir)?;
+    let (manifest, parts) = open_complete(&args.dir)?;
     let source_path = args.dir.join("campaign.toml");
     let text = std::fs::read_to_string(&source_path)
         .with_context(|| format!("reading {}", source_path.display()))?;
@@ -78,7 +78,16 @@ pub fn run(args: &ReplayArgs) -> Result<u8> {
         delay_margin: result.delay_margin,
     };
     let replayed = batch(&[row])?;
-    let stored = find_row(&args.dir.join(RUNS_FILE), index as i64, &args.controller)?
+    let part = manifest
+        .parts
+        .iter()
+        .zip(&parts)
+        .find(|(p, _)| (p.scenarios[0]..p.scenarios[1]).contains(&{ index }))
+        .map(|(_, path)| path);
+    let stored = part
+        .map(|path| find_row(path, index as i64, &args.controller))
+        .transpose()?
+        .flatten()
         .with_context(|| {
             format!(
                 "no stored row for scenario {index}, controller {}",

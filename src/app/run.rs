@@ -1,15 +1,15 @@
 //! `adaptmc run` and `adaptmc validate`: a campaign file run, or only checked.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result, bail};
 
 use super::EXIT_OK;
 use crate::campaign::{self, Campaign};
 use crate::cli::RunArgs;
 use crate::gate::Rule;
 use crate::metrics::Outcome;
-use crate::run::{self, ProgressMode, RunOptions};
+use crate::run::{self, ProgressMode, RunError, RunOptions, Shard};
 use crate::summary::{ControllerSummary, OUTCOMES, PairComparison};
 
 /// Default root of run directories.
@@ -27,14 +27,36 @@ pub fn run(args: &RunArgs) -> Result<u8> {
     campaign
         .sampler()
         .map_err(|e| anyhow::anyhow!("{}: campaign.sampler: {e}", args.file.display()))?;
-    let run_id = run::new_run_id();
+    let shard = shard_of(args)?;
+    if shard.is_some() && args.out.is_none() {
+        bail!("a shard needs --out DIR, the run directory every shard of the run writes into");
+    }
+    let mut run_id = run::new_run_id();
     let out = match &args.out {
         Some(dir) => dir.clone(),
-        None => fresh_dir(&Path::new(RESULTS).join(&campaign.name).join(&run_id)),
+        None => {
+            let dir =
+                run::dir::claim_fresh(&Path::new(RESULTS).join(&campaign.name).join(&run_id))?;
+            run_id = dir
+                .file_name()
+                .map_or(run_id, |n| n.to_string_lossy().into_owned());
+            dir
+        }
     };
+    if shard.is_some() {
+        // Every shard of a run names it alike, whenever it starts.
+        run_id = out
+            .file_name()
+            .map_or_else(|| "sharded".into(), |n| n.to_string_lossy().into_owned());
+    }
     if !args.quiet {
+        let what = match shard {
+            Some(s) => format!("shard {s} of "),
+            None => String::new(),
+        };
         eprintln!(
-            "running {}: {} scenarios x {} controllers = {} runs into {}",
+            "{} {what}{}: {} scenarios x {} controllers = {} runs into {}",
+            if args.resume { "resuming" } else { "running" },
             campaign.name,
             campaign.samples,
             campaign.controllers.len(),
@@ -43,7 +65,7 @@ pub fn run(args: &RunArgs) -> Result<u8> {
         );
     }
     let options = RunOptions {
-        out,
+        out: out.clone(),
         run_id,
         threads: args.threads.map(|t| t as usize),
         progress: if args.quiet {
@@ -51,22 +73,117 @@ pub fn run(args: &RunArgs) -> Result<u8> {
         } else {
             ProgressMode::Auto
         },
+        resume: args.resume,
+        shard,
+        stop: Some(super::signals::watch()?),
     };
-    let report = run::run(&campaign, &options)?;
+    let report = match run::run(&campaign, &options) {
+        Ok(report) => report,
+        Err(RunError::Interrupted {
+            signal,
+            kept,
+            total,
+        }) => {
+            let mut again = format!(
+                "adaptmc run {} --out {} --resume",
+                args.file.display(),
+                out.display()
+            );
+            if let Some(s) = args.shard {
+                again += &format!(" --shard {}/{}", s.0, s.1);
+            }
+            if let Some(n) = args.samples {
+                again += &format!(" --samples {n}");
+            }
+            if let Some(seed) = args.seed {
+                again += &format!(" --seed {seed}");
+            }
+            eprintln!("interrupted: {kept} of {total} runs kept; resume with {again}");
+            return Ok(super::signals::exit_code(signal));
+        }
+        Err(e) => return Err(e.into()),
+    };
     if !args.quiet {
+        let rate = report.flown as f64 / report.elapsed_s.max(1e-9);
         println!(
-            "results: {}\n{} runs in {:.1} s on {} threads ({:.0} runs/s)\n",
+            "results: {}\n{} runs in {:.1} s on {} threads ({rate:.0} runs/s){}\n",
             report.out.display(),
-            report.manifest.runs,
+            report.flown,
             report.elapsed_s,
             report.manifest.threads,
-            report.manifest.runs as f64 / report.elapsed_s.max(1e-9)
+            if report.flown < report.manifest.runs_owned() {
+                format!(
+                    "; {} runs were already in the directory",
+                    report.manifest.runs_owned() - report.flown
+                )
+            } else {
+                String::new()
+            }
         );
-        print_summary(&report.summaries);
-        println!();
-        print_comparisons(&report.comparisons);
+        match &report.merged {
+            Some(merged) => {
+                print_summary(&merged.summaries);
+                println!();
+                print_comparisons(&merged.comparisons);
+            }
+            None => println!(
+                "shard {} done; the last shard to finish merges the run (adaptmc status {})",
+                shard.map_or_else(String::new, |s| s.to_string()),
+                out.display()
+            ),
+        }
     }
     Ok(EXIT_OK)
+}
+
+/// The shard to fly: `--shard`, or a Slurm array task, or a Kubernetes indexed job's
+/// completion index.
+fn shard_of(args: &RunArgs) -> Result<Option<Shard>> {
+    if let Some((index, count)) = args.shard {
+        return Ok(Some(Shard {
+            index: index as usize,
+            count: count as usize,
+        }));
+    }
+    let var = |name: &str| std::env::var(name).ok().filter(|v| !v.trim().is_empty());
+    let number = |name: &str, text: &str| -> Result<usize> {
+        text.trim()
+            .parse()
+            .map_err(|_| anyhow::anyhow!("{name}={text:?} is not a whole number"))
+    };
+    let (index, count, from) = if let (Some(id), Some(count)) =
+        (var("SLURM_ARRAY_TASK_ID"), var("SLURM_ARRAY_TASK_COUNT"))
+    {
+        let min = var("SLURM_ARRAY_TASK_MIN").unwrap_or_else(|| "0".into());
+        let (id, min) = (
+            number("SLURM_ARRAY_TASK_ID", &id)?,
+            number("SLURM_ARRAY_TASK_MIN", &min)?,
+        );
+        (
+            id.saturating_sub(min),
+            number("SLURM_ARRAY_TASK_COUNT", &count)?,
+            "SLURM_ARRAY_TASK_ID of SLURM_ARRAY_TASK_COUNT",
+        )
+    } else if let Some(index) = var("JOB_COMPLETION_INDEX") {
+        let count = var("ADAPTMC_SHARD_COUNT").with_context(|| {
+            "JOB_COMPLETION_INDEX is set (a Kubernetes indexed job) but ADAPTMC_SHARD_COUNT is not: \
+             set it to the job's completions, as scripts/k8s/indexed-job.yaml does"
+        })?;
+        (
+            number("JOB_COMPLETION_INDEX", &index)?,
+            number("ADAPTMC_SHARD_COUNT", &count)?,
+            "JOB_COMPLETION_INDEX of ADAPTMC_SHARD_COUNT",
+        )
+    } else {
+        return Ok(None);
+    };
+    if count == 0 || index >= count {
+        bail!(
+            "shard {index} of {count} (from {from}) is not a shard: the array's task ids must run \
+             0..N-1 (or MIN..MIN+N-1) with step 1"
+        );
+    }
+    Ok(Some(Shard { index, count }))
 }
 
 /// Loads a campaign with its gate rules (checked against its controllers), and prints its
@@ -85,17 +202,6 @@ pub(super) fn load(path: &Path) -> Result<(Campaign, Vec<Rule>)> {
         eprintln!("warning: {}: {warning}", path.display());
     }
     Ok((campaign, rules))
-}
-
-/// `dir`, or `dir-2`, `dir-3`, ... when it exists (two runs in one second).
-pub(super) fn fresh_dir(dir: &Path) -> PathBuf {
-    let mut candidate = dir.to_path_buf();
-    let mut k = 2;
-    while candidate.exists() {
-        candidate = PathBuf::from(format!("{}-{k}", dir.display()));
-        k += 1;
-    }
-    candidate
 }
 
 /// The per-controller summary as a table.

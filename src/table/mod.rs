@@ -11,10 +11,13 @@ pub use trace::Trace;
 /// Errors writing or reading tables.
 #[derive(Debug, thiserror::Error)]
 pub enum TableError {
-    #[error("cannot write {path}: {source}")]
+    /// `op` is what was done: "read", "write" or "create". The I/O error is part of the
+    /// message, not a source, so that it is printed once.
+    #[error("cannot {op} {path}: {error}")]
     Io {
+        op: &'static str,
         path: String,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("Parquet: {0}")]
     Parquet(#[from] parquet::errors::ParquetError),

@@ -2,10 +2,12 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
+use arrow::array::RecordBatch;
 use arrow::array::{Array, BooleanArray, Float64Array, Int64Array, StringArray};
 use arrow::datatypes::DataType;
+use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use super::TableError;
@@ -21,29 +23,11 @@ pub struct RunsTable {
 }
 
 impl RunsTable {
-    /// Reads every `runs/*.parquet` of the run directory `dir`.
-    pub fn read(dir: &Path) -> Result<Self, TableError> {
-        let runs = dir.join("runs");
-        let io = |source| TableError::Io {
-            path: runs.display().to_string(),
-            source,
-        };
-        let mut files: Vec<_> = std::fs::read_dir(&runs)
-            .map_err(io)?
-            .filter_map(Result::ok)
-            .map(|e| e.path())
-            .filter(|p| p.extension().is_some_and(|e| e == "parquet"))
-            .collect();
-        files.sort();
-        if files.is_empty() {
-            return Err(TableError::Invalid(format!(
-                "{} holds no .parquet file: is this a complete run directory?",
-                runs.display()
-            )));
-        }
+    /// Reads the runs table from its part files, in order.
+    pub fn read(parts: &[PathBuf]) -> Result<Self, TableError> {
         let mut table = RunsTable::default();
-        for file in files {
-            table.append(&file)?;
+        for file in parts {
+            table.append(file)?;
         }
         Ok(table)
     }
@@ -51,8 +35,9 @@ impl RunsTable {
     fn append(&mut self, path: &Path) -> Result<(), TableError> {
         let bad = |what: &str| TableError::Invalid(format!("{}: {what}", path.display()));
         let file = File::open(path).map_err(|source| TableError::Io {
+            op: "read",
             path: path.display().to_string(),
-            source,
+            error: source,
         })?;
         for batch in ParquetRecordBatchReaderBuilder::try_new(file)?.build()? {
             let batch = batch?;
@@ -116,4 +101,41 @@ impl RunsTable {
             .filter(|&i| self.controller[i] == controller)
             .collect()
     }
+}
+
+/// Reads only the columns `names` of the Parquet file at `path`, batch by batch.
+pub fn read_columns(
+    path: &Path,
+    names: &[&str],
+    mut each: impl FnMut(&RecordBatch) -> Result<(), TableError>,
+) -> Result<(), TableError> {
+    let file = File::open(path).map_err(|source| TableError::Io {
+        op: "read",
+        path: path.display().to_string(),
+        error: source,
+    })?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+        .map_err(|e| TableError::Invalid(format!("{}: {e}", path.display())))?;
+    let mask = ProjectionMask::columns(builder.parquet_schema(), names.iter().copied());
+    for batch in builder.with_projection(mask).build()? {
+        let batch = batch.map_err(|e| TableError::Invalid(format!("{}: {e}", path.display())))?;
+        for name in names {
+            if batch.column_by_name(name).is_none() {
+                return Err(TableError::Invalid(format!(
+                    "{}: no column {name}: not a runs table of this adaptmc",
+                    path.display()
+                )));
+            }
+        }
+        each(&batch)?;
+    }
+    Ok(())
+}
+
+/// A column of `batch` as `T` (a column [`read_columns`] read).
+pub fn column<'b, T: 'static>(batch: &'b RecordBatch, name: &str) -> Result<&'b T, TableError> {
+    batch
+        .column_by_name(name)
+        .and_then(|c| c.as_any().downcast_ref::<T>())
+        .ok_or_else(|| TableError::Invalid(format!("column {name} has the wrong type")))
 }

@@ -2,6 +2,7 @@
 //! column's unit and meaning, and its Parquet writer, which appends a row group at a time.
 
 use std::fs::File;
+use std::io::Write;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -221,19 +222,16 @@ pub fn properties(metadata: Vec<KeyValue>) -> WriterProperties {
         .build()
 }
 
-/// Appends rows to a Parquet file, one row group per call to [`RunsWriter::write`].
-pub struct RunsWriter {
-    writer: ArrowWriter<File>,
+/// Appends rows to a Parquet file written to `W`, one row group per call to
+/// [`RunsWriter::write`].
+pub struct RunsWriter<W: Write + Send> {
+    writer: ArrowWriter<W>,
 }
 
-impl RunsWriter {
-    /// Creates the file at `path` with provenance `metadata` (key, value) in its footer.
-    pub fn create(path: &Path, metadata: Vec<KeyValue>) -> Result<Self, TableError> {
-        let file = File::create(path).map_err(|source| TableError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        let writer = ArrowWriter::try_new(file, schema(), Some(properties(metadata)))?;
+impl<W: Write + Send> RunsWriter<W> {
+    /// A runs table written to `sink`, with provenance `metadata` (key, value) in its footer.
+    pub fn new(sink: W, metadata: Vec<KeyValue>) -> Result<Self, TableError> {
+        let writer = ArrowWriter::try_new(sink, schema(), Some(properties(metadata)))?;
         Ok(RunsWriter { writer })
     }
 
@@ -247,9 +245,9 @@ impl RunsWriter {
         Ok(())
     }
 
-    pub fn close(self) -> Result<(), TableError> {
-        self.writer.close()?;
-        Ok(())
+    /// Writes the footer and gives the sink back.
+    pub fn close(self) -> Result<W, TableError> {
+        Ok(self.writer.into_inner()?)
     }
 }
 
@@ -262,8 +260,9 @@ pub fn find_row(
     use arrow::array::{Array, Int64Array, StringArray};
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     let file = File::open(path).map_err(|source| TableError::Io {
+        op: "read",
         path: path.display().to_string(),
-        source,
+        error: source,
     })?;
     let reader = ParquetRecordBatchReaderBuilder::try_new(file)?.build()?;
     for batch in reader {

@@ -55,8 +55,9 @@ impl Trace {
     /// Writes the trace to `path`: Parquet for `.parquet`, CSV for `.csv`.
     pub fn write(&self, path: &Path) -> Result<(), TableError> {
         let io = |source| TableError::Io {
+            op: "write",
             path: path.display().to_string(),
-            source,
+            error: source,
         };
         let bytes = match path.extension().and_then(|e| e.to_str()) {
             Some("csv") => self.to_csv(),

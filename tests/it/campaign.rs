@@ -9,7 +9,7 @@ use arrow::array::{Array, BooleanArray, Float64Array, Int64Array, RecordBatch, S
 use parquet::basic::Encoding;
 use parquet::file::reader::{FileReader, SerializedFileReader};
 
-use crate::support::{adaptmc, adaptmc_json, column, read};
+use crate::support::{adaptmc, adaptmc_json, column, parts, read, read_runs};
 
 const SMOKE: &str = "campaigns/smoke.toml";
 
@@ -27,7 +27,7 @@ fn run(root: &Path, name: &str, campaign: &str, extra: &[&str]) -> PathBuf {
 fn runs_table_has_the_schema_rows_and_values() {
     let dir = tempfile::tempdir().unwrap();
     let out = run(dir.path(), "a", SMOKE, &["--samples", "12"]);
-    let runs = read(&out.join("runs/part-00000.parquet"));
+    let runs = read_runs(&out);
     let controllers = [
         "none",
         "mrac",
@@ -126,9 +126,7 @@ fn runs_table_has_the_schema_rows_and_values() {
 fn files_carry_provenance_and_dictionary_encoded_strings() {
     let dir = tempfile::tempdir().unwrap();
     let out = run(dir.path(), "a", SMOKE, &["--samples", "4"]);
-    let reader =
-        SerializedFileReader::new(File::open(out.join("runs/part-00000.parquet")).unwrap())
-            .unwrap();
+    let reader = SerializedFileReader::new(File::open(&parts(&out)[0]).unwrap()).unwrap();
     let meta = reader.metadata();
     let kv = meta.file_metadata().key_value_metadata().unwrap();
     let get = |k: &str| kv.iter().find(|e| e.key == k).and_then(|e| e.value.clone());
@@ -165,7 +163,7 @@ fn files_carry_provenance_and_dictionary_encoded_strings() {
 
 /// The rows without the run id (a time stamp).
 fn rows_without_run_id(dir: &Path) -> RecordBatch {
-    let batch = read(&dir.join("runs/part-00000.parquet"));
+    let batch = read_runs(dir);
     let i = batch.schema().index_of("run_id").unwrap();
     let mut batch = batch;
     batch.remove_column(i);
@@ -202,7 +200,7 @@ fn rows_do_not_depend_on_the_thread_count() {
 fn replay_reproduces_rows_exactly() {
     let dir = tempfile::tempdir().unwrap();
     let out = run(dir.path(), "a", SMOKE, &["--samples", "10"]);
-    let runs = read(&out.join("runs/part-00000.parquet"));
+    let runs = read_runs(&out);
     let outcome = column::<StringArray>(&runs, "outcome");
     let controller = column::<StringArray>(&runs, "controller");
     let scenario = column::<Int64Array>(&runs, "scenario");
@@ -239,7 +237,7 @@ fn summary_has_exact_failure_rate_bounds() {
     let dir = tempfile::tempdir().unwrap();
     let out = run(dir.path(), "a", SMOKE, &["--samples", "30"]);
     let summary = read(&out.join("summary.parquet"));
-    let runs = read(&out.join("runs/part-00000.parquet"));
+    let runs = read_runs(&out);
     assert_eq!(summary.num_rows(), 6);
     let controller = column::<StringArray>(&summary, "controller");
     let n = column::<Int64Array>(&summary, "runs");
@@ -299,7 +297,23 @@ fn a_run_never_writes_into_a_used_directory() {
     let out = run(dir.path(), "a", SMOKE, &["--samples", "2"]);
     let o = adaptmc(&["run", SMOKE, "--out", out.to_str().unwrap(), "--quiet"]);
     assert_eq!(o.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("already holds a run; add --resume"),
+        "{stderr}"
+    );
+    // A directory holding anything else is refused too.
+    let other = dir.path().join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "mine").unwrap();
+    let o = adaptmc(&["run", SMOKE, "--out", other.to_str().unwrap(), "--quiet"]);
+    assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("already holds files"));
+    assert_eq!(
+        std::fs::read_dir(&other).unwrap().count(),
+        2,
+        "only its lock was added"
+    );
 }
 
 /// Writes a campaign with `extra` lines added to a minimal one; returns its path.
@@ -441,7 +455,7 @@ std = [0.0001, 0.0001, 0.0002]
 "#;
     let path = campaign_file(dir.path(), body);
     let out = run(dir.path(), "f", path.to_str().unwrap(), &[]);
-    let runs = read(&out.join("runs/part-00000.parquet"));
+    let runs = read_runs(&out);
     assert_eq!(runs.num_rows(), 12);
     let reset = column::<Float64Array>(&runs, "reset_threshold");
     assert!(

@@ -7,6 +7,7 @@ mod gate;
 mod kernel;
 mod laws;
 mod oracle;
+mod resume;
 mod support;
 mod table1;
 mod verdict;

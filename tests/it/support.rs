@@ -37,6 +37,25 @@ pub fn read(path: &Path) -> RecordBatch {
     concat_batches(&batches[0].schema(), &batches).unwrap()
 }
 
+/// The part files of a run directory's runs table, in scenario order, as its manifest lists
+/// them.
+pub fn parts(dir: &Path) -> Vec<std::path::PathBuf> {
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("manifest.json")).unwrap()).unwrap();
+    manifest["parts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| dir.join(p["file"].as_str().unwrap()))
+        .collect()
+}
+
+/// A run directory's whole runs table, its parts concatenated in order.
+pub fn read_runs(dir: &Path) -> RecordBatch {
+    let batches: Vec<RecordBatch> = parts(dir).iter().map(|p| read(p)).collect();
+    concat_batches(&batches[0].schema(), &batches).unwrap()
+}
+
 /// A column of `batch` by name, as its concrete array type.
 pub fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> &'a T {
     batch

@@ -2,7 +2,7 @@
 
 use arrow::array::{Array, Float64Array, StringArray};
 
-use crate::support::{adaptmc_json, column, read};
+use crate::support::{adaptmc_json, column, read_runs};
 
 #[test]
 fn table1_pins_what_is_known() {
@@ -90,7 +90,7 @@ fn a_campaign_fixed_at_the_paper_point_gives_the_table1_margins() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = adaptmc_json(&["reproduce", "table1", "--json"]);
-    let batch = read(&out.join("runs/part-00000.parquet"));
+    let batch = read_runs(&out);
     let names = column::<StringArray>(&batch, "controller");
     let margins = column::<Float64Array>(&batch, "delay_margin_ms");
     assert_eq!(batch.num_rows(), 6);
