@@ -50,17 +50,33 @@ pub fn run(args: &RunArgs) -> Result<u8> {
             .map_or_else(|| "sharded".into(), |n| n.to_string_lossy().into_owned());
     }
     if !args.quiet {
+        let controllers = campaign.controllers.len();
         let what = match shard {
-            Some(s) => format!("shard {s} of "),
-            None => String::new(),
+            Some(s) if s.scenarios(campaign.samples).is_empty() => format!(
+                "shard {s} of {}: no scenarios (only {} to share)",
+                campaign.name, campaign.samples
+            ),
+            Some(s) => {
+                let range = s.scenarios(campaign.samples);
+                format!(
+                    "shard {s} of {}: scenarios {} to {} of {} x {controllers} controllers = {} runs",
+                    campaign.name,
+                    range.start,
+                    range.end.saturating_sub(1),
+                    campaign.samples,
+                    range.len() * controllers
+                )
+            }
+            None => format!(
+                "{}: {} scenarios x {controllers} controllers = {} runs",
+                campaign.name,
+                campaign.samples,
+                campaign.runs()
+            ),
         };
         eprintln!(
-            "{} {what}{}: {} scenarios x {} controllers = {} runs into {}",
+            "{} {what} into {}",
             if args.resume { "resuming" } else { "running" },
-            campaign.name,
-            campaign.samples,
-            campaign.controllers.len(),
-            campaign.runs(),
             out.display()
         );
     }
