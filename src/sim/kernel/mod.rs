@@ -46,15 +46,11 @@ impl Isa {
         Isa::Portable
     }
 
-    /// The instruction set the kernel flies on unless told otherwise: AVX2 where the machine
-    /// has it. AVX-512's blocks of 8 lanes hold twice the state, which no longer fits in the
-    /// registers, and run slower per lane than AVX2's 4 (README: Speed); every width flies the
-    /// same runs bit for bit.
+    /// The instruction set the kernel flies on unless told otherwise: the widest. Built as one
+    /// codegen unit (Cargo.toml), AVX-512's blocks of 8 lanes do 20 % more run-steps a second
+    /// than AVX2's 4 on two threads (README: Speed); every width flies the same runs bit for bit.
     pub fn preferred() -> Isa {
-        match Isa::widest() {
-            Isa::Avx512 => Isa::Avx2,
-            other => other,
-        }
+        Isa::widest()
     }
 
     /// Lanes of a block.
