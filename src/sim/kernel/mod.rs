@@ -18,7 +18,7 @@ use super::Flight;
 /// The instruction set the kernel runs on, picked at run time, and its block width.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Isa {
-    /// AVX-512 with FMA: blocks of 8 lanes.
+    /// AVX-512 (F, DQ and VL, which its kernel is compiled for) with FMA: blocks of 8 lanes.
     Avx512,
     /// AVX2 with FMA: blocks of 4 lanes.
     Avx2,
@@ -33,6 +33,8 @@ impl Isa {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512dq")
+                && std::arch::is_x86_feature_detected!("avx512vl")
                 && std::arch::is_x86_feature_detected!("fma")
             {
                 return Isa::Avx512;
