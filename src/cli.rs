@@ -82,8 +82,8 @@ pub struct BenchArgs {
     /// Timings taken of each; the best is reported.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=100))]
     pub repeat: u64,
-    /// Instruction set of the kernel: avx512 (8 lanes), avx2 (4) or portable (2) [default:
-    /// avx2 where the machine has it].
+    /// Instruction set of the kernel: avx512 (8 lanes), avx2 (4) or portable (2) [default: the
+    /// widest the machine has, as campaigns use].
     #[arg(long)]
     pub isa: Option<String>,
     /// Print one JSON object instead of a table.
