@@ -15,10 +15,11 @@ pub fn status(dir: &std::path::Path) -> Result<u8> {
 pub fn merge(dir: &std::path::Path) -> Result<u8> {
     let (manifest, merged) = run::merge(dir)?;
     println!(
-        "merged {}: {} runs in {} parts; summary.parquet and comparisons.parquet written\n",
+        "merged {}: {} runs in {} part{}; summary.parquet and comparisons.parquet written\n",
         dir.display(),
         manifest.runs_kept(),
-        manifest.parts.len()
+        manifest.parts.len(),
+        if manifest.parts.len() == 1 { "" } else { "s" }
     );
     super::run::print_summary(&merged.summaries);
     Ok(EXIT_OK)
