@@ -196,6 +196,48 @@ fn rows_do_not_depend_on_the_thread_count() {
     assert_ne!(rows_without_run_id(&one), rows_without_run_id(&other));
 }
 
+/// The parts of a run, and the row groups in each, are cut by scenario index alone: the same
+/// files on one thread as on two.
+#[test]
+fn parts_and_their_row_groups_do_not_depend_on_the_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let layout = |threads: &str| {
+        let out = run(
+            dir.path(),
+            &format!("threads-{threads}"),
+            SMOKE,
+            &["--samples", "300", "--threads", threads],
+        );
+        let manifest: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap())
+                .unwrap();
+        let listed: Vec<(String, serde_json::Value, u64)> = manifest["parts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| {
+                let file = p["file"].as_str().unwrap().to_string();
+                (file, p["scenarios"].clone(), p["rows"].as_u64().unwrap())
+            })
+            .collect();
+        let groups: Vec<Vec<i64>> = parts(&out)
+            .iter()
+            .map(|path| {
+                let reader = SerializedFileReader::new(File::open(path).unwrap()).unwrap();
+                let meta = reader.metadata();
+                (0..meta.num_row_groups())
+                    .map(|g| meta.row_group(g).num_rows())
+                    .collect()
+            })
+            .collect();
+        (listed, groups)
+    };
+    let (one, two) = (layout("1"), layout("2"));
+    assert_eq!(one.0.len(), 2, "300 scenarios make two parts: {:?}", one.0);
+    assert_eq!(one.0[0].2, 256 * 6);
+    assert_eq!(one, two);
+}
+
 #[test]
 fn replay_reproduces_rows_exactly() {
     let dir = tempfile::tempdir().unwrap();
