@@ -43,13 +43,7 @@ pub fn merge(dir: &Path) -> Result<(Manifest, Merged), RunError> {
 /// an error when a part is missing or damaged.
 fn whole_manifest(dir: &Path) -> Result<Manifest, RunError> {
     let state = RunState::read(dir)?;
-    if !state.damage().is_empty() {
-        return Err(RunError::Damaged(format!(
-            "{} is damaged:\n{}",
-            dir.display(),
-            state.describe(dir)
-        )));
-    }
+    state.refuse_damaged(dir)?;
     let incomplete = |state: &RunState| {
         RunError::Incomplete(format!(
             "{} cannot be merged yet:\n{}",

@@ -127,6 +127,18 @@ impl RunState {
         }
     }
 
+    /// An error naming the damage, when a part is damaged.
+    pub fn refuse_damaged(&self, dir: &Path) -> Result<(), RunError> {
+        if self.damage().is_empty() {
+            return Ok(());
+        }
+        Err(RunError::Damaged(format!(
+            "{} is damaged:\n{}",
+            dir.display(),
+            self.describe(dir)
+        )))
+    }
+
     /// Whether every part is in and the summary written.
     pub fn is_complete(&self) -> bool {
         matches!(self, RunState::Whole { manifest, .. } if manifest.is_complete())
@@ -254,13 +266,7 @@ fn overrides(m: &Manifest) -> String {
 /// through it.
 pub fn open_complete(dir: &Path) -> Result<(Manifest, Vec<PathBuf>), RunError> {
     let state = RunState::read(dir)?;
-    if !state.damage().is_empty() {
-        return Err(RunError::Damaged(format!(
-            "{} is damaged:\n{}",
-            dir.display(),
-            state.describe(dir)
-        )));
-    }
+    state.refuse_damaged(dir)?;
     match state {
         RunState::Whole { manifest, .. } if manifest.is_complete() => {
             let parts = manifest.parts.iter().map(|p| dir.join(&p.file)).collect();
