@@ -84,13 +84,27 @@ fn run_ok(file: &Path, out: &Path, extra: &[&str]) {
 }
 
 fn signal(child: &Child, name: &str) {
-    let ok = Command::new("kill")
+    // The run may have ended before the signal, so kill's own failure is no failure here.
+    Command::new("kill")
         .args([&format!("-{name}"), &child.id().to_string()])
         .status()
-        .unwrap()
-        .success();
-    // The run may have ended before the signal: then there is nothing to interrupt.
-    let _ = ok;
+        .unwrap();
+}
+
+/// Starts a run into `out`, kills it with SIGKILL after `after_ms`, checks what it left is
+/// readable, resumes it, and checks it ends complete with the rows of `reference`.
+fn kill_then_resume(file: &Path, out: &Path, after_ms: u64, reference: &Path) {
+    let mut child = start(file, out, &["--quiet"]);
+    std::thread::sleep(Duration::from_millis(after_ms));
+    signal(&child, "KILL");
+    child.wait().unwrap();
+    if out.join("manifest.json").exists() {
+        assert_readable(out);
+    }
+    run_ok(file, out, &["--resume"]);
+    let (code, text) = status(out);
+    assert_eq!(code, 0, "{text}");
+    assert_same_run(out, reference);
 }
 
 /// Every row of the run in `dir` but its run id, in scenario and controller order: the files
@@ -174,18 +188,12 @@ fn sigkill_at_any_moment_then_resume_gives_the_rows_of_an_uninterrupted_run() {
     let reference = tmp.path().join("reference");
     run_ok(&file, &reference, &[]);
     for (k, after_ms) in [50u64, 300, 600, 900, 1200].into_iter().enumerate() {
-        let out = tmp.path().join(format!("killed-{k}"));
-        let mut child = start(&file, &out, &["--quiet"]);
-        std::thread::sleep(Duration::from_millis(after_ms));
-        signal(&child, "KILL");
-        child.wait().unwrap();
-        if out.join("manifest.json").exists() {
-            assert_readable(&out);
-        }
-        run_ok(&file, &out, &["--resume"]);
-        let (code, text) = status(&out);
-        assert_eq!(code, 0, "{text}");
-        assert_same_run(&out, &reference);
+        kill_then_resume(
+            &file,
+            &tmp.path().join(format!("killed-{k}")),
+            after_ms,
+            &reference,
+        );
     }
 }
 
@@ -353,12 +361,7 @@ fn shards_flown_as_separate_processes_give_the_rows_and_summary_of_one_for_every
         assert_same_run(&sharded, &reference);
         // Interrupted, then resumed: the same rows again.
         let resumed = tmp.path().join(format!("resumed-{sampler}"));
-        let mut child = start(&file, &resumed, &["--quiet"]);
-        std::thread::sleep(Duration::from_millis(150));
-        signal(&child, "KILL");
-        child.wait().unwrap();
-        run_ok(&file, &resumed, &["--resume"]);
-        assert_same_run(&resumed, &reference);
+        kill_then_resume(&file, &resumed, 150, &reference);
     }
 }
 
