@@ -50,9 +50,15 @@ pub enum Command {
     Gate(GateArgs),
     /// How many runs demonstrate a failure rate below a limit at a confidence.
     Plan(PlanArgs),
-    /// Run every campaign marked `nightly = true`, gate each against its rules and the
-    /// previous night's run, and write one JUnit file; exits as `gate` does.
+    /// Run every campaign marked `nightly = true`, gate each against its rules and its
+    /// baseline (the latest earlier night of the same campaign file and samples), and write
+    /// the night's JUnit file. A campaign that does not load or run is an ERROR and the others
+    /// still run. Exit code 0 when all pass, 1 when a rule fails or is inconclusive, 2 when a
+    /// campaign is an ERROR.
     Nightly(NightlyArgs),
+    /// Look at a stored run without flying it again: its summary, failure reasons, paired
+    /// comparisons, gate verdicts (if gated) and worst scenarios with their replay commands.
+    Show(ShowArgs),
     /// Fly one closed loop and print its metrics.
     Simulate(SimulateArgs),
     /// Time-delay margins of one controller: analytic, Γ → ∞ limit, and by simulation.
@@ -162,15 +168,39 @@ pub struct GateArgs {
     /// Rules file with [[gate]] tables [default: the run's campaign file's [[gate]] tables].
     #[arg(long, value_name = "FILE")]
     pub rules: Option<PathBuf>,
-    /// Baseline run directory for `no_regression_vs` rules.
+    /// Baseline run directory for `no_regression_vs` rules: a complete earlier run of the same
+    /// campaign file and sample count. Without one, regression rules are SKIP.
     #[arg(long, value_name = "DIR")]
     pub baseline: Option<PathBuf>,
+    /// Compare with a baseline of another campaign, campaign file or sample count (a warning
+    /// names what differs) instead of refusing it.
+    #[arg(long, requires = "baseline")]
+    pub allow_foreign_baseline: bool,
+    /// Make a missing --baseline an error when a rule checks regressions, instead of SKIP.
+    #[arg(long)]
+    pub require_baseline: bool,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
     /// Write JUnit XML to FILE as well.
     #[arg(long, value_name = "FILE")]
     pub junit: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct ShowArgs {
+    /// A run directory written by `adaptmc run` (or `results/<campaign>/latest`).
+    pub dir: PathBuf,
+    /// Metric the worst scenarios are ranked by (largest first; smallest first for
+    /// delay_margin_ms and t_end_s).
+    #[arg(long, default_value = "ise_theta")]
+    pub worst_by: String,
+    /// How many worst scenarios to list.
+    #[arg(long, default_value_t = 10)]
+    pub worst: usize,
+    /// Print JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -209,6 +239,13 @@ pub struct NightlyArgs {
     /// No progress output, only the summary lines.
     #[arg(long)]
     pub quiet: bool,
+    /// Only this campaign (its name); repeat for several [default: every nightly campaign].
+    #[arg(long, value_name = "NAME")]
+    pub only: Vec<String>,
+    /// Scenarios of every campaign tonight, instead of each campaign's own (a quick night;
+    /// its baseline must have flown as many).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub samples: Option<u64>,
 }
 
 /// The controller: a preset, optionally with parameters changed.

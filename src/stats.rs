@@ -402,13 +402,66 @@ pub fn fisher_exact_greater(k1: u64, n1: u64, k2: u64, n2: u64) -> Result<f64, S
 /// assert_eq!(quantile(&[f64::NAN], 0.5), None);
 /// ```
 pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
-    quantile_sorted(&sorted_finite(values), q)
+    quantile_ranked(&sorted_finite(values), q)
 }
 
 /// Several [`quantile`]s of the same values, sorting once; one entry per `q`, in order.
 pub fn quantiles(values: &[f64], qs: &[f64]) -> Vec<Option<f64>> {
     let sorted = sorted_finite(values);
-    qs.iter().map(|&q| quantile_sorted(&sorted, q)).collect()
+    qs.iter().map(|&q| quantile_ranked(&sorted, q)).collect()
+}
+
+/// The end of a metric's range where its bad values lie: the high end for errors, the low
+/// end for margins.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Worst {
+    High,
+    Low,
+}
+
+/// Every value sorted ascending, ±∞ in place and NaN (a value that could not be computed)
+/// at the `worst` end: for the `*_ranked` quantile and bounds, which count every value.
+///
+/// ```
+/// use adaptmc::stats::{Worst, quantile_ranked, ranked};
+/// let v = ranked(&[2.0, f64::NAN, f64::INFINITY, 1.0], Worst::Low);
+/// assert!(v[0].is_nan());
+/// assert_eq!(&v[1..], &[1.0, 2.0, f64::INFINITY]);
+/// assert_eq!(quantile_ranked(&v, 1.0), Some(f64::INFINITY));
+/// ```
+pub fn ranked(values: &[f64], worst: Worst) -> Vec<f64> {
+    use std::cmp::Ordering;
+    let nan_first = worst == Worst::Low;
+    let mut sorted = values.to_vec();
+    sorted.sort_unstable_by(|a, b| match (a.is_nan(), b.is_nan()) {
+        (true, true) => Ordering::Equal,
+        (true, false) if nan_first => Ordering::Less,
+        (true, false) => Ordering::Greater,
+        (false, true) if nan_first => Ordering::Greater,
+        (false, true) => Ordering::Less,
+        (false, false) => a.total_cmp(b),
+    });
+    sorted
+}
+
+/// Type-7 quantile of values sorted by [`ranked`] (or finite and sorted): NaN where it
+/// falls on or next to a NaN, ±∞ where it falls next to one. `None` when there are no values
+/// or `q` is not in [0, 1].
+pub fn quantile_ranked(sorted: &[f64], q: f64) -> Option<f64> {
+    if sorted.is_empty() || !(0.0..=1.0).contains(&q) {
+        return None;
+    }
+    let last = sorted.len() - 1;
+    let h = last as f64 * q;
+    let i = (h.floor() as usize).min(last);
+    let t = h - i as f64;
+    let (a, b) = (sorted[i], sorted[(i + 1).min(last)]);
+    if a.is_nan() || (t > 0.0 && b.is_nan()) {
+        return Some(f64::NAN);
+    }
+    // -∞ and +∞ as neighbours give NaN: no meaningful answer then.
+    let value = lerp(a, b, t);
+    (!value.is_nan()).then_some(value)
 }
 
 /// Median of the paired differences `a[i] - b[i]` over the pairs where both are finite.
@@ -427,7 +480,7 @@ pub fn median_paired_difference(a: &[f64], b: &[f64]) -> Option<f64> {
         .collect();
     // A difference of huge finite values can overflow to ±∞; it still sorts correctly.
     diffs.sort_unstable_by(f64::total_cmp);
-    quantile_sorted(&diffs, 0.5)
+    quantile_ranked(&diffs, 0.5)
 }
 
 /// Distribution-free lower confidence bound for the q-quantile of the distribution the values
@@ -442,7 +495,11 @@ pub fn median_paired_difference(a: &[f64], b: &[f64]) -> Option<f64> {
 /// assert_eq!(adaptmc::stats::quantile_lower_bound(&values[..40], 0.05, 0.9), None);
 /// ```
 pub fn quantile_lower_bound(values: &[f64], q: f64, confidence: f64) -> Option<f64> {
-    let v = sorted_finite(values);
+    quantile_lower_bound_ranked(&sorted_finite(values), q, confidence)
+}
+
+/// [`quantile_lower_bound`] of values sorted by [`ranked`], every one counted.
+pub fn quantile_lower_bound_ranked(v: &[f64], q: f64, confidence: f64) -> Option<f64> {
     let n = v.len() as u64;
     if n == 0 || n > MAX_N || !(0.0..=1.0).contains(&q) || !(confidence > 0.0 && confidence < 1.0) {
         return None;
@@ -463,7 +520,11 @@ pub fn quantile_lower_bound(values: &[f64], q: f64, confidence: f64) -> Option<f
 /// X_(j) with P(ξ_q <= X_(j)) = P(Binomial(n, q) <= j - 1) >= confidence; `None` when even the
 /// largest value is not a bound at that confidence.
 pub fn quantile_upper_bound(values: &[f64], q: f64, confidence: f64) -> Option<f64> {
-    let v = sorted_finite(values);
+    quantile_upper_bound_ranked(&sorted_finite(values), q, confidence)
+}
+
+/// [`quantile_upper_bound`] of values sorted by [`ranked`], every one counted.
+pub fn quantile_upper_bound_ranked(v: &[f64], q: f64, confidence: f64) -> Option<f64> {
     let n = v.len() as u64;
     if n == 0 || n > MAX_N || !(0.0..=1.0).contains(&q) || !(confidence > 0.0 && confidence < 1.0) {
         return None;
@@ -473,25 +534,61 @@ pub fn quantile_upper_bound(values: &[f64], q: f64, confidence: f64) -> Option<f
         .map(|j| v[(j - 1) as usize])
 }
 
+/// Runs that would decide a quantile rule at `confidence` if the share of values on the
+/// passing side of its limit stayed what it is now (`passing` of `n`): the least N >= n at
+/// which the order-statistic bounds put the q-quantile on one side of the limit. For a `max`
+/// limit `passing` counts the values at or below it, for a `min` limit those below it (then
+/// "passing" is the failing side, and the answer is the same). `None` when the share is so
+/// close to q that no N up to 10^8 decides.
+///
+/// With m = ⌊N · passing / n⌋ values on that side, the upper bound is at or below the limit
+/// when P(Binomial(N, q) <= m - 1) >= confidence, and the lower bound beyond it when
+/// P(Binomial(N, q) > m) >= confidence.
+///
+/// ```
+/// // 95 of 100 values under the limit: the 0.9-quantile is under it, but 100 runs do not show
+/// // it at 99 %; a few hundred more would.
+/// let n = adaptmc::stats::quantile_runs_needed(100, 95, 0.9, 0.99).unwrap();
+/// assert!(n > 100 && n < 1000, "{n}");
+/// ```
+pub fn quantile_runs_needed(n: u64, passing: u64, q: f64, confidence: f64) -> Option<u64> {
+    const MOST: u64 = 100_000_000;
+    if n == 0 || passing > n || !(q > 0.0 && q < 1.0) || !(confidence > 0.0 && confidence < 1.0) {
+        return None;
+    }
+    let decides = |big: u64| {
+        let m = (u128::from(big) * u128::from(passing) / u128::from(n)) as u64;
+        let below = m >= 1 && binomial_tails(m - 1, big, q).0 >= confidence;
+        below || binomial_tails(m, big, q).1 >= confidence
+    };
+    if decides(n) {
+        return Some(n);
+    }
+    let (mut lo, mut hi) = (n, n);
+    while !decides(hi) {
+        if hi >= MOST {
+            return None;
+        }
+        lo = hi;
+        hi = hi.saturating_mul(2).min(MOST);
+    }
+    // lo does not decide, hi does (the share rounds, so this is the least up to a few runs).
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if decides(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    Some(hi)
+}
+
 /// The finite values, sorted ascending.
 fn sorted_finite(values: &[f64]) -> Vec<f64> {
     let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
     sorted.sort_unstable_by(f64::total_cmp);
     sorted
-}
-
-/// Type-7 quantile of sorted, NaN-free values.
-fn quantile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
-    if sorted.is_empty() || !(0.0..=1.0).contains(&q) {
-        return None;
-    }
-    let last = sorted.len() - 1;
-    let h = last as f64 * q;
-    let i = (h.floor() as usize).min(last);
-    let t = h - i as f64;
-    let value = lerp(sorted[i], sorted[(i + 1).min(last)], t);
-    // Only -∞ and +∞ as neighbours give NaN; there is no meaningful answer then.
-    (!value.is_nan()).then_some(value)
 }
 
 /// Linear interpolation from `a` to `b` (`a <= b`) at `t` in [0, 1).

@@ -3,7 +3,9 @@
 //! controllers on the same scenarios.
 
 use crate::metrics::{Outcome, RunMetrics};
-use crate::stats::{clopper_pearson, mcnemar_exact, median_paired_difference, quantiles};
+use crate::stats::{
+    Worst, clopper_pearson, mcnemar_exact, median_paired_difference, quantile_ranked, ranked,
+};
 
 /// Metrics whose quantiles the summary reports: every scalar metric of a run, and the delay
 /// margin (null when not searched).
@@ -110,11 +112,24 @@ impl Counts {
     }
 }
 
-/// The quantiles of [`QUANTILES`] of one metric's values (NaN where it does not apply,
-/// skipped).
-pub fn metric_quantiles(values: &[f64]) -> Vec<Option<f64>> {
-    let qs: Vec<f64> = QUANTILES.iter().map(|(_, q)| *q).collect();
-    quantiles(values, &qs)
+/// The quantiles of [`QUANTILES`] of one metric's values (those of the runs it applies to):
+/// every value counts, ±∞ in place and NaN at the metric's [`worst_end`], so a run whose
+/// metric blew up shows in the high (or low) quantiles rather than vanishing.
+pub fn metric_quantiles(metric: &str, values: &[f64]) -> Vec<Option<f64>> {
+    let sorted = ranked(values, worst_end(metric));
+    QUANTILES
+        .iter()
+        .map(|(_, q)| quantile_ranked(&sorted, *q))
+        .collect()
+}
+
+/// Where a metric's bad values lie: low for the delay margin and the time a run lasted
+/// (and the step it would have needed), high for every error and size.
+pub fn worst_end(metric: &str) -> Worst {
+    match metric {
+        "delay_margin_ms" | "t_end_s" | "dt_needed_s" => Worst::Low,
+        _ => Worst::High,
+    }
 }
 
 /// Metrics whose paired differences the comparisons report.
@@ -176,4 +191,36 @@ pub fn compare_pairs(
         }
     }
     pairs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(q: &[Option<f64>], suffix: &str) -> Option<f64> {
+        q[QUANTILES.iter().position(|(s, _)| *s == suffix).unwrap()]
+    }
+
+    #[test]
+    fn infinite_and_nan_values_show_in_the_quantiles() {
+        // 59 of 60 at +inf: the median and the largest are +inf, the smallest is not.
+        let mut values = vec![f64::INFINITY; 59];
+        values.push(0.398);
+        let q = metric_quantiles("theta_error_norm_final", &values);
+        assert_eq!(at(&q, "max"), Some(f64::INFINITY));
+        assert_eq!(at(&q, "p50"), Some(f64::INFINITY));
+        assert_eq!(at(&q, "min"), Some(0.398));
+        // NaN ranks at the bad end: the top of an error, the bottom of a margin.
+        let values = [1.0, f64::NAN, 2.0];
+        let q = metric_quantiles("ise_theta", &values);
+        assert!(at(&q, "max").unwrap().is_nan());
+        assert_eq!(at(&q, "min"), Some(1.0));
+        let q = metric_quantiles("delay_margin_ms", &values);
+        assert!(at(&q, "min").unwrap().is_nan());
+        assert_eq!(at(&q, "max"), Some(2.0));
+        assert_eq!(
+            metric_quantiles("ise_theta", &[]),
+            vec![None; QUANTILES.len()]
+        );
+    }
 }

@@ -9,7 +9,9 @@ use serde_json::{Value, json};
 use super::{EXIT_OK, json_number};
 use crate::campaign::file::GateSpec;
 use crate::cli::{GateArgs, PlanArgs};
-use crate::gate::{self, MissingBaseline, Rule, Suite, Verdict, junit_xml};
+use crate::gate::{self, Rule, Suite, Verdict, junit_xml, plural};
+use crate::run::baseline::Identity;
+use crate::run::manifest::Manifest;
 use crate::run::open_complete;
 use crate::table::read::RunsTable;
 
@@ -50,11 +52,49 @@ pub fn run(args: &GateArgs) -> Result<u8> {
     let rules = load_rules(&rules_path)?;
     let (manifest, parts) = open_complete(&args.dir)?;
     let current = RunsTable::read(&parts)?;
+    let uses = gate::uses_baseline(&rules);
     let baseline = match &args.baseline {
-        Some(dir) => Some(RunsTable::read(&open_complete(dir)?.1)?),
+        Some(dir) => {
+            let (theirs, parts) = open_complete(dir).map_err(|e| {
+                anyhow::anyhow!("--baseline: {e}\na baseline must be a complete run")
+            })?;
+            let differences = Identity::of(&manifest).differences(&Identity::of(&theirs));
+            if !differences.is_empty() {
+                let what = format!(
+                    "--baseline {} is not a run like {}: {}",
+                    dir.display(),
+                    args.dir.display(),
+                    differences.join("; ")
+                );
+                if !args.allow_foreign_baseline {
+                    bail!(
+                        "{what}\ncompare a run with an earlier run of the same campaign file and \
+                         samples, or add --allow-foreign-baseline to compare anyway"
+                    );
+                }
+                eprintln!("warning: {what} (compared anyway: --allow-foreign-baseline)");
+            }
+            if !uses {
+                eprintln!(
+                    "warning: --baseline {} is not used: no rule checks regressions \
+                     (add one with no_regression_vs = \"baseline\")",
+                    dir.display()
+                );
+            }
+            Some(RunsTable::read(&parts)?)
+        }
+        None if uses && args.require_baseline => bail!(
+            "the rules check regressions and --require-baseline is set: give --baseline DIR, \
+             an earlier complete run of the same campaign"
+        ),
         None => None,
     };
-    let verdicts = gate::evaluate(&rules, &current, baseline.as_ref(), MissingBaseline::Error)?;
+    let verdicts = gate::evaluate(&rules, &current, baseline.as_ref(), "give --baseline DIR")?;
+    for v in &verdicts {
+        if let Some(w) = &v.warning {
+            eprintln!("warning: {w}");
+        }
+    }
     if let Some(path) = &args.junit {
         let suite = Suite {
             campaign: manifest.campaign.clone(),
@@ -64,37 +104,79 @@ pub fn run(args: &GateArgs) -> Result<u8> {
         std::fs::write(path, junit_xml(&[suite]))
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    let out = record(&args.dir, &manifest, args.baseline.as_deref(), &verdicts)?;
     if args.json {
-        let out = json!({
-            "run": args.dir.display().to_string(),
-            "campaign": manifest.campaign,
-            "run_id": manifest.run_id,
-            "baseline": args.baseline.as_ref().map(|d| d.display().to_string()),
-            "passed": gate::exit_code(&verdicts) == 0,
-            "verdicts": verdicts.iter().map(verdict_json).collect::<Vec<_>>(),
-        });
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        println!("gate {} ({} rules)\n", args.dir.display(), rules.len());
-        print_verdicts(&verdicts);
+        println!(
+            "gate {} ({} {})\n",
+            args.dir.display(),
+            rules.len(),
+            plural(rules.len() as u64, "rule")
+        );
+        print_verdicts(&verdicts, &args.dir);
     }
     Ok(gate::exit_code(&verdicts))
 }
 
-pub(super) fn verdict_json(v: &Verdict) -> Value {
+/// The verdicts on the run at `dir` as JSON, also kept in the run directory as `gate.json`
+/// (for `adaptmc show`; the last gate's verdicts).
+pub(super) fn record(
+    dir: &Path,
+    manifest: &Manifest,
+    baseline: Option<&Path>,
+    verdicts: &[Verdict],
+) -> Result<Value> {
+    let out = json!({
+        "run": dir.display().to_string(),
+        "campaign": manifest.campaign,
+        "run_id": manifest.run_id,
+        "gated_utc": jiff::Timestamp::now().strftime("%Y-%m-%dT%H:%M:%SZ").to_string(),
+        "baseline": baseline.map(|d| d.display().to_string()),
+        "passed": gate::exit_code(verdicts) == 0,
+        "verdicts": verdicts.iter().map(|v| verdict_json(v, dir)).collect::<Vec<_>>(),
+    });
+    let text = serde_json::to_string_pretty(&out)?;
+    if let Err(e) = crate::run::dir::write_atomic(&dir.join(GATE_FILE), text.as_bytes()) {
+        eprintln!("warning: the verdicts were not kept in the run directory: {e}");
+    }
+    Ok(out)
+}
+
+/// The file in a run directory that keeps the last gate's verdicts.
+pub(super) const GATE_FILE: &str = "gate.json";
+
+/// The `adaptmc replay` command of a verdict's worst scenario in the run at `dir`.
+fn replay_command(v: &Verdict, dir: &Path) -> Option<String> {
+    v.worst.map(|k| {
+        format!(
+            "adaptmc replay {} --scenario {k} --controller {}",
+            dir.display(),
+            v.controller
+        )
+    })
+}
+
+pub(super) fn verdict_json(v: &Verdict, dir: &Path) -> Value {
     json!({
         "rule": v.rule,
         "label": v.label,
         "controller": v.controller,
         "status": v.status.to_string(),
         "value": v.value.map(json_number),
+        "p_value": v.p_value.map(json_number),
         "bound": v.bound.map(json_number),
         "limit": v.limit.map(json_number),
         "detail": v.detail,
+        "newly_failing": v.newly_failing,
+        "newly_passing": v.newly_passing,
+        "replay": replay_command(v, dir),
+        "warning": v.warning,
     })
 }
 
-pub(super) fn print_verdicts(verdicts: &[Verdict]) {
+/// The verdicts as a table; replay commands name the run at `dir`.
+pub(super) fn print_verdicts(verdicts: &[Verdict], dir: &Path) {
     let width = verdicts
         .iter()
         .map(|v| v.label.len())
@@ -118,6 +200,9 @@ pub(super) fn print_verdicts(verdicts: &[Verdict]) {
             v.status.to_string(),
             v.detail
         );
+        if let Some(command) = replay_command(v, dir) {
+            println!("       worst newly failing: {command}");
+        }
     }
 }
 
@@ -139,9 +224,10 @@ pub fn plan(args: &PlanArgs) -> Result<u8> {
         );
     } else {
         println!(
-            "{runs} runs with at most {} failures demonstrate a failure rate below {} at {}% \
+            "{runs} runs with at most {} {} demonstrate a failure rate below {} at {}% \
              confidence (exact one-sided Clopper-Pearson)",
             args.allowed_failures,
+            plural(args.allowed_failures, "failure"),
             args.max_rate,
             args.confidence * 100.0
         );

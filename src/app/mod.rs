@@ -9,6 +9,7 @@ mod nightly;
 mod replay;
 mod reproduce;
 mod run;
+mod show;
 mod signals;
 mod simulate;
 mod status;
@@ -36,6 +37,7 @@ pub fn run(cli: Cli) -> Result<u8> {
         Command::Gate(args) => gate::run(&args),
         Command::Plan(args) => gate::plan(&args),
         Command::Nightly(args) => nightly::run(&args),
+        Command::Show(args) => show::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Margin(args) => margin::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),

@@ -292,7 +292,7 @@ pub(super) fn print_summary(summaries: &[ControllerSummary]) {
 }
 
 /// The paired comparisons as a table.
-fn print_comparisons(pairs: &[PairComparison]) {
+pub(super) fn print_comparisons(pairs: &[PairComparison]) {
     if pairs.is_empty() {
         return;
     }

@@ -90,6 +90,17 @@ pub struct Scenario {
 }
 
 impl Scenario {
+    /// A hash of everything the scenario was flown with (its index too): 16 hex digits of
+    /// the SHA-256 of its debug form, in which every float prints exactly (shortest
+    /// round-trip). Equal fingerprints mean the same flight conditions; a change to the
+    /// scenario's fields in a later adaptmc changes every fingerprint, which only unpairs
+    /// runs from before it.
+    pub fn fingerprint(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let digest = Sha256::digest(format!("{self:?}").as_bytes());
+        digest[..8].iter().map(|b| format!("{b:02x}")).collect()
+    }
+
     /// The value of a command shape parameter, if the command kind has it.
     pub fn shape(&self, name: &str) -> Option<f64> {
         self.command_shape

@@ -1,5 +1,6 @@
 //! JUnit XML for CI servers: a test suite per campaign run, a test case per (rule, controller).
-//! FAIL and INCONCLUSIVE are failures (with their numbers), SKIP is skipped.
+//! FAIL and INCONCLUSIVE are failures (with their numbers), ERROR is an error (a campaign that
+//! did not load or run), SKIP is skipped.
 
 use std::fmt::Write;
 
@@ -39,9 +40,10 @@ pub fn junit_xml(suites: &[Suite]) -> String {
     let mut xml = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
         xml,
-        "<testsuites name=\"adaptmc gate\" tests=\"{}\" failures=\"{}\" errors=\"0\" skipped=\"{}\">",
+        "<testsuites name=\"adaptmc gate\" tests=\"{}\" failures=\"{}\" errors=\"{}\" skipped=\"{}\">",
         all.len(),
         count(&all, &[Status::Fail, Status::Inconclusive]),
+        count(&all, &[Status::Error]),
         count(&all, &[Status::Skip])
     );
     for Suite {
@@ -52,10 +54,11 @@ pub fn junit_xml(suites: &[Suite]) -> String {
     {
         let _ = writeln!(
             xml,
-            "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{}\" errors=\"0\" skipped=\"{}\">",
+            "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{}\" errors=\"{}\" skipped=\"{}\">",
             escape(name),
             verdicts.len(),
             count(verdicts, &[Status::Fail, Status::Inconclusive]),
+            count(verdicts, &[Status::Error]),
             count(verdicts, &[Status::Skip])
         );
         for v in verdicts {
@@ -79,6 +82,14 @@ pub fn junit_xml(suites: &[Suite]) -> String {
                     let _ = writeln!(
                         xml,
                         ">\n      <skipped message=\"{}\"/>\n    </testcase>",
+                        escape(&message)
+                    );
+                }
+                Status::Error => {
+                    let _ = writeln!(
+                        xml,
+                        ">\n      <error type=\"ERROR\" message=\"{}\">{}</error>\n    </testcase>",
+                        escape(&message),
                         escape(&message)
                     );
                 }
@@ -112,9 +123,8 @@ mod tests {
             controller: "ocm<cov>".into(),
             status: Status::Fail,
             value: Some(0.5),
-            bound: None,
             limit: Some(0.01),
-            detail: "5 & 10".into(),
+            ..Verdict::error("smoke", "5 & 10".into())
         };
         let xml = junit_xml(&[Suite {
             campaign: "smoke".into(),

@@ -5,8 +5,9 @@
 //! PASS when the confidence bound is on the right side of the limit, FAIL when the bound on the
 //! other side is on the wrong side, INCONCLUSIVE in between (too few runs to decide). Failure
 //! rates use exact one-sided Clopper–Pearson bounds; quantiles use distribution-free
-//! order-statistic bounds; regressions use the exact McNemar test when both runs flew the same
-//! scenarios, and Fisher's exact test otherwise.
+//! order-statistic bounds, every value counted (±∞ in place, NaN at the limit's bad end);
+//! regressions use the exact McNemar test when both runs flew the same scenarios (the same
+//! scenario fingerprints), and Fisher's exact test otherwise.
 
 mod junit;
 
@@ -19,8 +20,9 @@ use toml::Spanned;
 use crate::campaign::CampaignError;
 use crate::campaign::file::GateSpec;
 use crate::stats::{
-    clopper_pearson_lower, clopper_pearson_upper, fisher_exact_greater, mcnemar_exact_greater,
-    quantile, quantile_lower_bound, quantile_upper_bound,
+    Worst, clopper_pearson_lower, clopper_pearson_upper, fisher_exact_greater,
+    mcnemar_exact_greater, quantile_lower_bound_ranked, quantile_ranked, quantile_runs_needed,
+    quantile_upper_bound_ranked, ranked,
 };
 use crate::summary::METRICS;
 use crate::table::read::RunsTable;
@@ -28,13 +30,8 @@ use crate::table::read::RunsTable;
 /// Default confidence of a regression test: a rise significant at the 5 % level fails.
 const REGRESSION_CONFIDENCE: f64 = 0.95;
 
-/// Scenario parameters that must agree, scenario by scenario, for two runs to be paired.
-const PAIRING_COLUMNS: [&str; 4] = [
-    "delay_ms",
-    "theta_star_scale",
-    "step_rad",
-    "command_start_s",
-];
+/// Scenarios of a regression verdict named inline; `--json` lists them all.
+pub const SCENARIOS_SHOWN: usize = 5;
 
 /// Errors in rules or in the data they need.
 #[derive(Debug, thiserror::Error)]
@@ -122,6 +119,8 @@ pub enum Status {
     Inconclusive,
     /// Nothing to check: no baseline, or the controller is new.
     Skip,
+    /// The rule could not be checked: a campaign that did not load or run.
+    Error,
 }
 
 impl fmt::Display for Status {
@@ -131,6 +130,7 @@ impl fmt::Display for Status {
             Status::Fail => "FAIL",
             Status::Inconclusive => "INCONCLUSIVE",
             Status::Skip => "SKIP",
+            Status::Error => "ERROR",
         })
     }
 }
@@ -143,13 +143,66 @@ pub struct Verdict {
     pub label: String,
     pub controller: String,
     pub status: Status,
-    /// The observed value (rate, quantile, or p-value of a regression test).
+    /// The observed value: the failure rate (of this run, for a regression rule) or the
+    /// quantile.
     pub value: Option<f64>,
     /// The confidence bound compared with the limit, when there is one.
     pub bound: Option<f64>,
+    /// The limit on the value; for a regression rule, the significance level the p-value
+    /// is compared with.
     pub limit: Option<f64>,
+    /// A regression test's one-sided p-value.
+    pub p_value: Option<f64>,
     /// The numbers in words.
     pub detail: String,
+    /// A regression rule's scenarios that fail now and passed in the baseline, and the
+    /// reverse (paired runs only), in scenario order.
+    pub newly_failing: Vec<i64>,
+    pub newly_passing: Vec<i64>,
+    /// The scenario to replay first: the newly failing one with the largest ise_theta.
+    pub worst: Option<i64>,
+    /// Something the reader should know about how the rule was checked.
+    pub warning: Option<String>,
+}
+
+impl Verdict {
+    /// A verdict with only its numbers and words.
+    fn new(rule: &Rule, controller: &str, outcome: Outcome) -> Self {
+        Verdict {
+            rule: rule.index,
+            label: rule.name.clone().unwrap_or_else(|| rule.describe()),
+            controller: controller.to_string(),
+            status: outcome.status,
+            value: outcome.value,
+            bound: outcome.bound,
+            limit: outcome.limit,
+            p_value: None,
+            detail: outcome.detail,
+            newly_failing: Vec::new(),
+            newly_passing: Vec::new(),
+            worst: None,
+            warning: None,
+        }
+    }
+
+    /// An ERROR verdict for a campaign that could not be checked, with the error.
+    pub fn error(campaign: &str, message: String) -> Self {
+        Verdict {
+            rule: 0,
+            label: format!("campaign {campaign} loads and runs"),
+            controller: "*".into(),
+            status: Status::Error,
+            value: None,
+            bound: None,
+            limit: None,
+            p_value: None,
+            detail: message,
+            newly_failing: Vec::new(),
+            newly_passing: Vec::new(),
+            worst: None,
+            warning: None,
+        }
+    }
 }
 
 /// Resolves the rules as written; `file` and `text` locate errors.
@@ -225,6 +278,12 @@ fn resolve_one(index: usize, g: &GateSpec) -> Result<Rule, String> {
             if g.quantile.is_some() {
                 return Err("failure_rate takes no quantile".into());
             }
+            let (Limit::Max(v) | Limit::Min(v)) = limit;
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!(
+                    "a failure rate is in [0, 1]; got {v} (write 0.05 for 5 %)"
+                ));
+            }
             Check::FailureRate { limit, confidence }
         } else {
             if !METRICS.contains(&g.metric.as_str()) {
@@ -256,19 +315,20 @@ fn resolve_one(index: usize, g: &GateSpec) -> Result<Rule, String> {
     })
 }
 
-/// Whether the regression rules may be skipped for want of a baseline (the first night).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MissingBaseline {
-    Error,
-    Skip,
+/// Whether a rule compares against a baseline run.
+pub fn uses_baseline(rules: &[Rule]) -> bool {
+    rules
+        .iter()
+        .any(|r| matches!(r.check, Check::Regression { .. }))
 }
 
-/// Evaluates every rule on `current`, against `baseline` for regression rules.
+/// Evaluates every rule on `current`; regression rules against `baseline`, or SKIP with
+/// `no_baseline` (the reason there is none) without one.
 pub fn evaluate(
     rules: &[Rule],
     current: &RunsTable,
     baseline: Option<&RunsTable>,
-    missing: MissingBaseline,
+    no_baseline: &str,
 ) -> Result<Vec<Verdict>, GateError> {
     let controllers = current.controllers();
     let mut verdicts = Vec::new();
@@ -285,94 +345,131 @@ pub fn evaluate(
             }
         };
         for controller in targets {
-            let label = rule.name.clone().unwrap_or_else(|| rule.describe());
-            let (status, value, bound, limit, detail) = match &rule.check {
-                Check::FailureRate { limit, confidence } => {
-                    failure_rate(current, &controller, *limit, *confidence)
-                }
+            let verdict = match &rule.check {
+                Check::FailureRate { limit, confidence } => Verdict::new(
+                    rule,
+                    &controller,
+                    failure_rate(current, &controller, *limit, *confidence),
+                ),
                 Check::Quantile {
                     metric,
                     q,
                     limit,
                     confidence,
-                } => quantile_check(current, &controller, metric, *q, *limit, *confidence)?,
-                Check::Regression { confidence } => match (baseline, missing) {
-                    (Some(base), _) => regression(current, base, &controller, *confidence),
-                    (None, MissingBaseline::Skip) => (
-                        Status::Skip,
-                        None,
-                        None,
-                        None,
-                        "no baseline run yet".to_string(),
+                } => Verdict::new(
+                    rule,
+                    &controller,
+                    quantile_check(current, &controller, metric, *q, *limit, *confidence)?,
+                ),
+                Check::Regression { confidence } => match baseline {
+                    Some(base) => regression(rule, current, base, &controller, *confidence),
+                    None => Verdict::new(
+                        rule,
+                        &controller,
+                        Outcome::skip(format!("no baseline: {no_baseline}")),
                     ),
-                    (None, MissingBaseline::Error) => {
-                        return Err(GateError::Data(format!(
-                            "gate rule {} checks regressions and needs a baseline: give --baseline DIR",
-                            rule.index
-                        )));
-                    }
                 },
             };
-            verdicts.push(Verdict {
-                rule: rule.index,
-                label,
-                controller,
-                status,
-                value,
-                bound,
-                limit,
-                detail,
-            });
+            verdicts.push(verdict);
         }
     }
     Ok(verdicts)
 }
 
-type Outcome = (Status, Option<f64>, Option<f64>, Option<f64>, String);
+/// What a check found: its status, value, bound and limit, in numbers and words.
+struct Outcome {
+    status: Status,
+    value: Option<f64>,
+    bound: Option<f64>,
+    limit: Option<f64>,
+    detail: String,
+}
+
+impl Outcome {
+    fn skip(detail: String) -> Self {
+        Outcome {
+            status: Status::Skip,
+            value: None,
+            bound: None,
+            limit: None,
+            detail,
+        }
+    }
+}
+
+/// Whether `value` is on the wrong side of `limit`: beyond it, or NaN (which ranks with the
+/// worst values).
+fn beyond(limit: Limit, value: f64) -> bool {
+    match limit {
+        Limit::Max(v) => value.is_nan() || value > v,
+        Limit::Min(v) => value.is_nan() || value < v,
+    }
+}
 
 fn failure_rate(t: &RunsTable, controller: &str, limit: Limit, confidence: Option<f64>) -> Outcome {
     let rows = t.rows_of(controller);
     let n = rows.len() as u64;
     let k = rows.iter().filter(|&&i| t.failed[i]).count() as u64;
     let rate = k as f64 / n.max(1) as f64;
-    let threshold = match limit {
-        Limit::Max(v) | Limit::Min(v) => v,
-    };
+    let (Limit::Max(threshold) | Limit::Min(threshold)) = limit;
+    let failures = format!("{k} {} in {n} {}", plural(k, "failure"), plural(n, "run"));
     let Some(c) = confidence else {
-        let ok = match limit {
-            Limit::Max(v) => rate <= v,
-            Limit::Min(v) => rate >= v,
+        return Outcome {
+            status: if beyond(limit, rate) {
+                Status::Fail
+            } else {
+                Status::Pass
+            },
+            value: Some(rate),
+            bound: None,
+            limit: Some(threshold),
+            detail: failures,
         };
-        let status = if ok { Status::Pass } else { Status::Fail };
-        return (
-            status,
-            Some(rate),
-            None,
-            Some(threshold),
-            format!("{k} failures in {n} runs"),
-        );
     };
     let upper = clopper_pearson_upper(k, n, c).unwrap_or(1.0);
     let lower = clopper_pearson_lower(k, n, c).unwrap_or(0.0);
+    // The limit itself passes, as with quantile rules: max = 0.01 allows a rate of 0.01.
     let (status, bound) = match limit {
-        Limit::Max(v) if upper < v => (Status::Pass, upper),
+        Limit::Max(v) if upper <= v => (Status::Pass, upper),
         Limit::Max(v) if lower > v => (Status::Fail, lower),
         Limit::Max(_) => (Status::Inconclusive, upper),
-        Limit::Min(v) if lower > v => (Status::Pass, lower),
+        Limit::Min(v) if lower >= v => (Status::Pass, lower),
         Limit::Min(v) if upper < v => (Status::Fail, upper),
         Limit::Min(_) => (Status::Inconclusive, lower),
     };
     let needed = match (status, limit) {
-        (Status::Inconclusive, Limit::Max(v)) => crate::stats::runs_needed(v, c, k)
-            .map(|runs| format!("; {runs} runs with at most {k} failures would decide"))
-            .unwrap_or_default(),
+        (Status::Inconclusive, Limit::Max(v)) if v > 0.0 && v < 1.0 => {
+            crate::stats::runs_needed(v, c, k)
+                .map(|runs| {
+                    format!(
+                        "; {runs} runs with at most {k} {} would decide",
+                        plural(k, "failure")
+                    )
+                })
+                .unwrap_or_default()
+        }
         _ => String::new(),
     };
     let detail = format!(
-        "{k} failures in {n} runs; {:.0}% one-sided bounds [{lower:.4}, {upper:.4}]{needed}",
+        "{failures}; {:.0}% one-sided bounds [{lower:.4}, {upper:.4}]{needed}",
         c * 100.0
     );
-    (status, Some(rate), Some(bound), Some(threshold), detail)
+    Outcome {
+        status,
+        value: Some(rate),
+        bound: Some(bound),
+        limit: Some(threshold),
+        detail,
+    }
+}
+
+/// `word` with an s unless there is one.
+pub fn plural(count: u64, word: &str) -> String {
+    if count == 1 {
+        word.to_string()
+    } else {
+        format!("{word}s")
+    }
 }
 
 fn quantile_check(
@@ -387,13 +484,13 @@ fn quantile_check(
         .floats
         .get(metric)
         .ok_or_else(|| GateError::Data(format!("the runs table has no column {metric}")))?;
-    let values: Vec<f64> = t
+    // Null is "does not apply"; every other value counts, NaN with the worst.
+    let present: Vec<f64> = t
         .rows_of(controller)
         .into_iter()
         .filter_map(|i| column[i])
-        .filter(|v| v.is_finite())
         .collect();
-    if values.is_empty() {
+    if present.is_empty() {
         let hint = if metric == "delay_margin_ms" {
             " (set [metrics] delay_margin in the campaign to search margins)"
         } else {
@@ -403,112 +500,228 @@ fn quantile_check(
             "{metric} has no values for controller {controller}{hint}"
         )));
     }
-    let observed = quantile(&values, q).expect("values are finite");
-    let threshold = match limit {
-        Limit::Max(v) | Limit::Min(v) => v,
+    let worst = match limit {
+        Limit::Max(_) => Worst::High,
+        Limit::Min(_) => Worst::Low,
     };
+    let values = ranked(&present, worst);
+    let observed = quantile_ranked(&values, q).unwrap_or(f64::NAN);
+    let (Limit::Max(threshold) | Limit::Min(threshold)) = limit;
     let n = values.len();
+    let count = |f: &dyn Fn(&f64) -> bool| values.iter().filter(|v| f(v)).count();
+    let mut of = format!("q{q} of {n} {}", plural(n as u64, "value"));
+    let odd: Vec<String> = [
+        (count(&|v| v.is_nan()), "NaN, ranked worst"),
+        (count(&|v| *v == f64::INFINITY), "+inf"),
+        (count(&|v| *v == f64::NEG_INFINITY), "-inf"),
+    ]
+    .into_iter()
+    .filter(|(k, _)| *k > 0)
+    .map(|(k, what)| format!("{k} {what}"))
+    .collect();
+    if !odd.is_empty() {
+        of += &format!(" ({})", odd.join(", "));
+    }
     let Some(c) = confidence else {
-        let ok = match limit {
-            Limit::Max(v) => observed <= v,
-            Limit::Min(v) => observed >= v,
+        let status = if beyond(limit, observed) {
+            Status::Fail
+        } else {
+            Status::Pass
         };
-        let status = if ok { Status::Pass } else { Status::Fail };
-        return Ok((
+        return Ok(Outcome {
             status,
-            Some(observed),
-            None,
-            Some(threshold),
-            format!("q{q} of {n} values"),
-        ));
+            value: Some(observed),
+            bound: None,
+            limit: Some(threshold),
+            detail: of,
+        });
     };
-    let lower = quantile_lower_bound(&values, q, c);
-    let upper = quantile_upper_bound(&values, q, c);
+    let lower = quantile_lower_bound_ranked(&values, q, c);
+    let upper = quantile_upper_bound_ranked(&values, q, c);
     let (status, bound) = match limit {
-        Limit::Min(v) if lower.is_some_and(|b| b >= v) => (Status::Pass, lower),
-        Limit::Min(v) if upper.is_some_and(|b| b < v) => (Status::Fail, upper),
+        Limit::Min(_) if lower.is_some_and(|b| !beyond(limit, b)) => (Status::Pass, lower),
+        Limit::Min(_) if upper.is_some_and(|b| beyond(limit, b)) => (Status::Fail, upper),
         Limit::Min(_) => (Status::Inconclusive, lower),
-        Limit::Max(v) if upper.is_some_and(|b| b <= v) => (Status::Pass, upper),
-        Limit::Max(v) if lower.is_some_and(|b| b > v) => (Status::Fail, lower),
+        Limit::Max(_) if upper.is_some_and(|b| !beyond(limit, b)) => (Status::Pass, upper),
+        Limit::Max(_) if lower.is_some_and(|b| beyond(limit, b)) => (Status::Fail, lower),
         Limit::Max(_) => (Status::Inconclusive, upper),
     };
     let show = |b: Option<f64>| b.map_or("none".to_string(), |v| format!("{v:.4}"));
-    let detail = format!(
-        "q{q} of {n} values {observed:.4}; {:.0}% order-statistic bounds [{}, {}]",
+    let mut detail = format!(
+        "{of} {observed:.4}; {:.0}% order-statistic bounds [{}, {}]",
         c * 100.0,
         show(lower),
         show(upper)
     );
-    Ok((status, Some(observed), bound, Some(threshold), detail))
+    if status == Status::Inconclusive {
+        let passing = match limit {
+            Limit::Max(v) => count(&|x| !x.is_nan() && *x <= v),
+            Limit::Min(v) => count(&|x| !x.is_nan() && *x < v),
+        };
+        detail += &match quantile_runs_needed(n as u64, passing as u64, q, c) {
+            Some(runs) => format!("; about {runs} runs with the same share would decide"),
+            None => {
+                "; the quantile sits at the limit: more runs of the same share would not decide"
+                    .to_string()
+            }
+        };
+    }
+    Ok(Outcome {
+        status,
+        value: Some(observed),
+        bound,
+        limit: Some(threshold),
+        detail,
+    })
 }
 
-fn regression(current: &RunsTable, base: &RunsTable, controller: &str, confidence: f64) -> Outcome {
+fn regression(
+    rule: &Rule,
+    current: &RunsTable,
+    base: &RunsTable,
+    controller: &str,
+    confidence: f64,
+) -> Verdict {
     let (now, then) = (current.rows_of(controller), base.rows_of(controller));
     if then.is_empty() {
-        return (
-            Status::Skip,
-            None,
-            None,
-            None,
-            "controller not in the baseline run".to_string(),
-        );
+        let outcome = Outcome::skip("controller not in the baseline run".to_string());
+        return Verdict::new(rule, controller, outcome);
     }
     let count =
         |t: &RunsTable, rows: &[usize]| rows.iter().filter(|&&i| t.failed[i]).count() as u64;
     let (k_now, k_then) = (count(current, &now), count(base, &then));
     let (n_now, n_then) = (now.len() as u64, then.len() as u64);
     let alpha = 1.0 - confidence;
-    let paired = paired(current, &now, base, &then);
-    let (p, test) = if paired {
-        let only_then = now
-            .iter()
-            .zip(&then)
-            .filter(|(i, j)| base.failed[**j] && !current.failed[**i])
-            .count() as u64;
-        let only_now = now
-            .iter()
-            .zip(&then)
-            .filter(|(i, j)| current.failed[**i] && !base.failed[**j])
-            .count() as u64;
-        (
-            mcnemar_exact_greater(only_then, only_now),
-            format!(
-                "exact McNemar on the same scenarios: {only_now} newly failing, {only_then} newly passing"
-            ),
-        )
-    } else {
-        (
+    let pairing = pairing(current, &now, base, &then);
+    let (mut newly_failing, mut newly_passing) = (Vec::new(), Vec::new());
+    let (p, test) = match &pairing {
+        Ok(()) => {
+            for (&i, &j) in now.iter().zip(&then) {
+                match (current.failed[i], base.failed[j]) {
+                    (true, false) => newly_failing.push(i),
+                    (false, true) => newly_passing.push(i),
+                    _ => {}
+                }
+            }
+            let (only_now, only_then) = (newly_failing.len() as u64, newly_passing.len() as u64);
+            (
+                mcnemar_exact_greater(only_then, only_now),
+                format!(
+                    "exact McNemar on the same scenarios: {only_now} newly failing{}, \
+                     {only_then} newly passing{}",
+                    listed(current, &newly_failing),
+                    listed(current, &newly_passing)
+                ),
+            )
+        }
+        Err(why) => (
             fisher_exact_greater(k_then, n_then, k_now, n_now).unwrap_or(1.0),
-            "Fisher exact (different scenarios)".to_string(),
-        )
+            format!("Fisher exact, unpaired: {why}"),
+        ),
     };
     let status = if p < alpha {
         Status::Fail
     } else {
         Status::Pass
     };
-    let detail = format!(
-        "now {k_now}/{n_now}, baseline {k_then}/{n_then}; {test}; one-sided p = {p:.3e} (fails below {alpha:.3})"
-    );
-    (status, Some(p), None, Some(alpha), detail)
+    let ise = current.floats.get("ise_theta");
+    let ise_of = |i: usize| ise.and_then(|c| c[i]).unwrap_or(f64::NAN);
+    let worst = newly_failing
+        .iter()
+        .copied()
+        .max_by(|&a, &b| {
+            let (x, y) = (ise_of(a), ise_of(b));
+            // NaN ranks worst.
+            x.is_nan().cmp(&y.is_nan()).then(x.total_cmp(&y))
+        })
+        .map(|i| current.scenario[i]);
+    let outcome = Outcome {
+        status,
+        value: Some(k_now as f64 / n_now.max(1) as f64),
+        bound: None,
+        limit: Some(alpha),
+        detail: format!(
+            "now {k_now}/{n_now}, baseline {k_then}/{n_then}; {test}; one-sided p = {p:.3e} \
+             (fails below {alpha:.3})"
+        ),
+    };
+    let scenarios = |rows: &[usize]| rows.iter().map(|&i| current.scenario[i]).collect();
+    Verdict {
+        p_value: Some(p),
+        newly_failing: scenarios(&newly_failing),
+        newly_passing: scenarios(&newly_passing),
+        worst,
+        warning: pairing
+            .err()
+            .filter(|_| n_now == n_then)
+            .map(|why| format!("rule {}, {controller}: runs not paired: {why}", rule.index)),
+        ..Verdict::new(rule, controller, outcome)
+    }
 }
 
-/// Two runs are paired when the controller flew the same scenarios, in the same order.
-fn paired(current: &RunsTable, now: &[usize], base: &RunsTable, then: &[usize]) -> bool {
-    if now.len() != then.len() {
-        return false;
+/// The first few scenarios of `rows`, like " (scenarios 3, 17, 40 and 2 more)".
+fn listed(t: &RunsTable, rows: &[usize]) -> String {
+    if rows.is_empty() {
+        return String::new();
     }
-    let same_scenarios = now
+    let shown: Vec<String> = rows
+        .iter()
+        .take(SCENARIOS_SHOWN)
+        .map(|&i| t.scenario[i].to_string())
+        .collect();
+    let more = rows.len().saturating_sub(SCENARIOS_SHOWN);
+    let tail = if more > 0 {
+        format!(" and {more} more")
+    } else {
+        String::new()
+    };
+    format!(
+        " ({} {}{tail})",
+        plural(rows.len() as u64, "scenario"),
+        shown.join(", ")
+    )
+}
+
+/// Whether two runs of a controller can be paired: the same scenarios in the same order,
+/// each with the same fingerprint (every parameter it was flown with: Θ*, delay, command,
+/// initial state, noise, limits). Otherwise, why not.
+fn pairing(
+    current: &RunsTable,
+    now: &[usize],
+    base: &RunsTable,
+    then: &[usize],
+) -> Result<(), String> {
+    if now.len() != then.len() {
+        return Err(format!(
+            "{} scenarios now, {} in the baseline",
+            now.len(),
+            then.len()
+        ));
+    }
+    let fingerprints = |t: &RunsTable, rows: &[usize]| -> Option<Vec<String>> {
+        rows.iter().map(|&i| t.fingerprint[i].clone()).collect()
+    };
+    let (Some(a), Some(b)) = (fingerprints(current, now), fingerprints(base, then)) else {
+        return Err(
+            "a run has no scenario fingerprints (written by an older adaptmc), so its scenarios \
+             cannot be matched"
+                .into(),
+        );
+    };
+    let differ = now
         .iter()
         .zip(then)
-        .all(|(i, j)| current.scenario[*i] == base.scenario[*j]);
-    same_scenarios
-        && PAIRING_COLUMNS.iter().all(|name| {
-            match (current.floats.get(*name), base.floats.get(*name)) {
-                (Some(a), Some(b)) => now.iter().zip(then).all(|(i, j)| a[*i] == b[*j]),
-                _ => false,
-            }
-        })
+        .zip(a.iter().zip(&b))
+        .filter(|((i, j), (x, y))| current.scenario[**i] != base.scenario[**j] || x != y)
+        .count();
+    if differ > 0 {
+        return Err(format!(
+            "{differ} of {} scenarios were flown with other parameters (Θ*, delay, command, \
+             initial state or noise) than in the baseline",
+            now.len()
+        ));
+    }
+    Ok(())
 }
 
 /// Checks that every controller a rule names is among `controllers`.
@@ -527,10 +740,260 @@ pub fn check_controllers(rules: &[Rule], controllers: &[String]) -> Result<(), G
     Ok(())
 }
 
-/// Exit code of a set of verdicts: 0 when every one passes (or is skipped), 1 otherwise.
+/// Exit code of a set of verdicts: 2 when one is an ERROR, else 1 when one fails or is
+/// inconclusive, else 0 (every one passes or is skipped).
 pub fn exit_code(verdicts: &[Verdict]) -> u8 {
+    if verdicts.iter().any(|v| v.status == Status::Error) {
+        return 2;
+    }
     let bad = verdicts
         .iter()
         .any(|v| matches!(v.status, Status::Fail | Status::Inconclusive));
     u8::from(bad)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A runs table of one controller "c": scenario k failed when `failed[k]`, with the metric
+    /// "m" at `values[k]` (null where `None`) and fingerprint "f{k}{tag}".
+    fn table(failed: &[bool], values: &[Option<f64>], tag: &str) -> RunsTable {
+        let n = failed.len();
+        let mut floats = std::collections::BTreeMap::new();
+        floats.insert("m".to_string(), values.to_vec());
+        let ise = (0..n).map(|k| Some(k as f64)).collect();
+        floats.insert("ise_theta".to_string(), ise);
+        RunsTable {
+            controller: vec!["c".into(); n],
+            scenario: (0..n as i64).collect(),
+            failed: failed.to_vec(),
+            fingerprint: (0..n).map(|k| Some(format!("f{k}{tag}"))).collect(),
+            floats,
+        }
+    }
+
+    fn rule(check: Check) -> Rule {
+        Rule {
+            index: 1,
+            name: None,
+            controller: None,
+            check,
+        }
+    }
+
+    fn verdict(check: Check, t: &RunsTable, base: Option<&RunsTable>) -> Verdict {
+        let mut v = evaluate(&[rule(check)], t, base, "none given").unwrap();
+        assert_eq!(v.len(), 1);
+        v.remove(0)
+    }
+
+    fn rate(limit: Limit, confidence: Option<f64>) -> Check {
+        Check::FailureRate { limit, confidence }
+    }
+
+    fn failing(k: usize, n: usize) -> Vec<bool> {
+        (0..n).map(|i| i < k).collect()
+    }
+
+    #[test]
+    fn failure_rate_rules_pass_fail_or_cannot_decide_on_either_side() {
+        let t = |k, n| table(&failing(k, n), &vec![None; n], "");
+        let status = |limit, k, n| verdict(rate(limit, Some(0.9)), &t(k, n), None).status;
+        // 0 of 50: the 90 % upper bound is 1 - 0.1^(1/50) = 0.045 < 0.05.
+        assert_eq!(status(Limit::Max(0.05), 0, 50), Status::Pass);
+        assert_eq!(status(Limit::Max(0.04), 0, 50), Status::Inconclusive);
+        // 10 of 50: the 90 % lower bound is well above 0.05.
+        assert_eq!(status(Limit::Max(0.05), 10, 50), Status::Fail);
+        assert_eq!(status(Limit::Min(0.05), 10, 50), Status::Pass);
+        assert_eq!(status(Limit::Min(0.5), 10, 50), Status::Fail);
+        assert_eq!(status(Limit::Min(0.15), 10, 50), Status::Inconclusive);
+        let v = verdict(rate(Limit::Max(0.04), Some(0.9)), &t(0, 50), None);
+        assert!(
+            v.detail
+                .contains("57 runs with at most 0 failures would decide"),
+            "{}",
+            v.detail
+        );
+        // Without a confidence the rate itself is compared, the limit included.
+        let exact = |limit, k, n| verdict(rate(limit, None), &t(k, n), None).status;
+        assert_eq!(exact(Limit::Max(0.2), 10, 50), Status::Pass);
+        assert_eq!(exact(Limit::Max(0.19), 10, 50), Status::Fail);
+        assert_eq!(exact(Limit::Min(0.2), 10, 50), Status::Pass);
+        assert_eq!(exact(Limit::Min(0.21), 10, 50), Status::Fail);
+        let v = verdict(rate(Limit::Max(0.2), None), &t(1, 1), None);
+        assert!(v.detail.starts_with("1 failure in 1 run"), "{}", v.detail);
+    }
+
+    fn quantile_rule(q: f64, limit: Limit, confidence: Option<f64>) -> Check {
+        Check::Quantile {
+            metric: "m".into(),
+            q,
+            limit,
+            confidence,
+        }
+    }
+
+    /// Values 1, 2, ..., n.
+    fn ramp(n: usize) -> RunsTable {
+        let values: Vec<Option<f64>> = (1..=n).map(|v| Some(v as f64)).collect();
+        table(&vec![false; n], &values, "")
+    }
+
+    #[test]
+    fn quantile_rules_pass_fail_or_cannot_decide_on_either_side() {
+        let status =
+            |q, limit, t: &RunsTable| verdict(quantile_rule(q, limit, Some(0.9)), t, None).status;
+        let t = ramp(100);
+        // The 0.5-quantile of 1..100 is near 50; its 90 % bounds are a few values either side.
+        assert_eq!(status(0.5, Limit::Max(60.0), &t), Status::Pass);
+        assert_eq!(status(0.5, Limit::Max(40.0), &t), Status::Fail);
+        assert_eq!(status(0.5, Limit::Max(51.0), &t), Status::Inconclusive);
+        assert_eq!(status(0.5, Limit::Min(40.0), &t), Status::Pass);
+        assert_eq!(status(0.5, Limit::Min(60.0), &t), Status::Fail);
+        assert_eq!(status(0.5, Limit::Min(50.0), &t), Status::Inconclusive);
+        let v = verdict(quantile_rule(0.5, Limit::Max(53.0), Some(0.9)), &t, None);
+        assert_eq!(v.status, Status::Inconclusive);
+        assert!(
+            v.detail.contains("runs with the same share would decide"),
+            "{}",
+            v.detail
+        );
+        // Without a confidence: the observed quantile, the limit included.
+        let exact = |q, limit| verdict(quantile_rule(q, limit, None), &t, None).status;
+        assert_eq!(exact(1.0, Limit::Max(100.0)), Status::Pass);
+        assert_eq!(exact(1.0, Limit::Max(99.0)), Status::Fail);
+        assert_eq!(exact(0.0, Limit::Min(1.0)), Status::Pass);
+        assert_eq!(exact(0.0, Limit::Min(1.5)), Status::Fail);
+    }
+
+    #[test]
+    fn infinite_and_nan_values_count_as_the_worst() {
+        // 59 of 60 values are +inf: the largest is +inf, and a rule on it fails.
+        let mut values = vec![Some(f64::INFINITY); 59];
+        values.push(Some(0.398));
+        let t = table(&[false; 60], &values, "");
+        let v = verdict(quantile_rule(1.0, Limit::Max(1.0), None), &t, None);
+        assert_eq!(v.status, Status::Fail, "{}", v.detail);
+        assert_eq!(v.value, Some(f64::INFINITY));
+        assert!(
+            v.detail.contains("q1 of 60 values (59 +inf)"),
+            "{}",
+            v.detail
+        );
+        let v = verdict(quantile_rule(0.9, Limit::Max(1.0), Some(0.9)), &t, None);
+        assert_eq!(v.status, Status::Fail, "{}", v.detail);
+        // NaN ranks at the bad end of the limit: high for max, low for min.
+        let values = [Some(1.0), Some(f64::NAN), Some(2.0), None];
+        let t = table(&[false; 4], &values, "");
+        let v = verdict(quantile_rule(1.0, Limit::Max(10.0), None), &t, None);
+        assert_eq!(v.status, Status::Fail);
+        assert!(
+            v.detail.contains("q1 of 3 values (1 NaN, ranked worst)"),
+            "{}",
+            v.detail
+        );
+        let v = verdict(quantile_rule(0.0, Limit::Min(0.5), None), &t, None);
+        assert_eq!(v.status, Status::Fail);
+        let v = verdict(quantile_rule(0.5, Limit::Min(0.5), None), &t, None);
+        assert_eq!(
+            v.status,
+            Status::Pass,
+            "the middle value is 1: {}",
+            v.detail
+        );
+    }
+
+    fn regression_rule() -> Check {
+        Check::Regression { confidence: 0.95 }
+    }
+
+    #[test]
+    fn regressions_are_paired_on_the_same_scenarios_and_name_them() {
+        let n = 40;
+        let none = vec![None; n];
+        let base = table(&failing(1, n), &none, "");
+        // Scenarios 0 and 5..=14 fail now: ten newly failing.
+        let now_failed: Vec<bool> = (0..n).map(|k| k == 0 || (5..15).contains(&k)).collect();
+        let now = table(&now_failed, &none, "");
+        let v = verdict(regression_rule(), &now, Some(&base));
+        assert_eq!(v.status, Status::Fail, "{}", v.detail);
+        assert_eq!(v.newly_failing, (5..15).collect::<Vec<i64>>());
+        assert!(v.newly_passing.is_empty());
+        // McNemar: 10 discordant pairs, all one way: p = 2^-10.
+        assert!((v.p_value.unwrap() - 0.5f64.powi(10)).abs() < 1e-15);
+        assert_eq!(v.value, Some(11.0 / 40.0), "the value is the rate now");
+        assert_eq!(
+            v.worst,
+            Some(14),
+            "the newly failing one with the largest ise_theta"
+        );
+        assert!(
+            v.detail
+                .contains("10 newly failing (scenarios 5, 6, 7, 8, 9 and 5 more)"),
+            "{}",
+            v.detail
+        );
+        assert!(v.warning.is_none());
+        // The same counts with other flights (other fingerprints): Fisher, with a warning.
+        let other = table(&failing(1, n), &none, "x");
+        let v = verdict(regression_rule(), &now, Some(&other));
+        assert!(v.detail.contains("Fisher exact, unpaired"), "{}", v.detail);
+        assert!(v.newly_failing.is_empty());
+        let warning = v.warning.expect("a warning");
+        assert!(
+            warning.contains("40 of 40 scenarios were flown with other parameters"),
+            "{warning}"
+        );
+        // Fisher's one-sided p for 1/40 against 11/40.
+        assert!(v.p_value.unwrap() < 0.01 && v.status == Status::Fail);
+        // Old tables without fingerprints are not paired either.
+        let mut old = base.clone();
+        old.fingerprint = vec![None; n];
+        let v = verdict(regression_rule(), &now, Some(&old));
+        assert!(
+            v.detail.contains("no scenario fingerprints"),
+            "{}",
+            v.detail
+        );
+        // No change: PASS.
+        let v = verdict(regression_rule(), &base, Some(&base));
+        assert_eq!((v.status, v.p_value), (Status::Pass, Some(1.0)));
+    }
+
+    #[test]
+    fn a_regression_rule_without_a_baseline_or_controller_is_skipped() {
+        let t = table(&[false; 3], &[None; 3], "");
+        let v = verdict(regression_rule(), &t, None);
+        assert_eq!(v.status, Status::Skip);
+        assert_eq!(v.detail, "no baseline: none given");
+        let mut other = t.clone();
+        other.controller = vec!["d".into(); 3];
+        let v = verdict(regression_rule(), &t, Some(&other));
+        assert_eq!(v.status, Status::Skip);
+        assert_eq!(exit_code(&[v]), 0);
+    }
+
+    #[test]
+    fn exit_codes_put_errors_above_failures() {
+        let t = table(&[true; 3], &[None; 3], "");
+        let fail = verdict(rate(Limit::Max(0.1), None), &t, None);
+        let pass = verdict(rate(Limit::Max(1.0), None), &t, None);
+        assert_eq!(exit_code(std::slice::from_ref(&pass)), 0);
+        assert_eq!(exit_code(&[pass.clone(), fail.clone()]), 1);
+        assert_eq!(exit_code(&[fail, Verdict::error("x", "broken".into())]), 2);
+    }
+
+    #[test]
+    fn failure_rate_limits_are_rates() {
+        let spec = |max: f64| GateSpec {
+            metric: "failure_rate".into(),
+            max: Some(max),
+            ..GateSpec::default()
+        };
+        let e = resolve_one(1, &spec(1.5)).unwrap_err();
+        assert!(e.contains("a failure rate is in [0, 1]; got 1.5"), "{e}");
+        assert!(resolve_one(1, &spec(-0.1)).is_err());
+        assert!(resolve_one(1, &spec(1.0)).is_ok());
+    }
 }

@@ -199,6 +199,31 @@ fn holder_of(path: &Path) -> String {
     "another process".to_string()
 }
 
+/// Name of the link to the latest complete run of a campaign, beside its runs.
+pub const LATEST: &str = "latest";
+
+/// Points `<results>/<campaign>/latest` at the complete run `dir` when `dir` is one of the
+/// campaign's run directories (its parent is named after the campaign, as `run` and
+/// `nightly` make them): a relative symbolic link, replaced atomically (a new link renamed
+/// over the old), so a reader sees the previous run or this one, never neither.
+pub fn point_latest(dir: &Path, campaign: &str) -> Result<(), RunError> {
+    let (Some(parent), Some(name)) = (dir.parent(), dir.file_name()) else {
+        return Ok(());
+    };
+    if parent.file_name().is_none_or(|p| p != campaign) || name == LATEST {
+        return Ok(());
+    }
+    #[cfg(unix)]
+    {
+        let link = parent.join(LATEST);
+        let fresh = parent.join(format!(".{LATEST}.{}.tmp", std::process::id()));
+        let _ = std::fs::remove_file(&fresh);
+        std::os::unix::fs::symlink(name, &fresh).map_err(|e| io_error(Op::Create, &fresh, &e))?;
+        std::fs::rename(&fresh, &link).map_err(|e| io_error(Op::Rename, &link, &e))?;
+    }
+    Ok(())
+}
+
 /// This machine's host name.
 pub fn host() -> String {
     gethostname::gethostname().to_string_lossy().into_owned()

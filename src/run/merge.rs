@@ -132,26 +132,34 @@ fn finish(dir: &Path, manifest: &mut Manifest) -> Result<Merged, RunError> {
         crate::table::summary::batch(&manifest.campaign, &manifest.run_id, &merged.summaries)?;
     let bytes = crate::table::summary::to_parquet(&batch, metadata.clone())?;
     dir::write_atomic(&dir.join("summary.parquet"), &bytes)?;
-    let batch = crate::table::summary::comparisons_batch(&merged.comparisons)?;
+    let batch = crate::table::summary::comparisons_batch(
+        &manifest.campaign,
+        &manifest.run_id,
+        &manifest.campaign_sha256,
+        &merged.comparisons,
+    )?;
     let bytes = crate::table::summary::to_parquet(&batch, metadata)?;
     dir::write_atomic(&dir.join("comparisons.parquet"), &bytes)?;
     manifest.status = STATUS_COMPLETE.into();
     manifest.finished_utc = Some(utc_now());
     let json = serde_json::to_string_pretty(&manifest).expect("a manifest serializes");
     dir::write_atomic(&dir.join("manifest.json"), json.as_bytes())?;
+    if let Err(e) = dir::point_latest(dir, &manifest.campaign) {
+        eprintln!("warning: the run is complete, but its latest link was not updated: {e}");
+    }
     Ok(merged)
 }
 
-/// A numeric column as floats (nulls as NaN, integers converted).
-fn floats(batch: &RecordBatch, name: &str) -> Result<Vec<f64>, TableError> {
+/// A numeric column as floats (null where a metric does not apply, integers converted).
+fn floats(batch: &RecordBatch, name: &str) -> Result<Vec<Option<f64>>, TableError> {
     let array = batch
         .column_by_name(name)
         .ok_or_else(|| TableError::Invalid(format!("no column {name}")))?;
     if let Some(a) = array.as_any().downcast_ref::<Float64Array>() {
-        return Ok(a.iter().map(|v| v.unwrap_or(f64::NAN)).collect());
+        return Ok(a.iter().collect());
     }
     if let Some(a) = array.as_any().downcast_ref::<Int64Array>() {
-        return Ok(a.iter().map(|v| v.map_or(f64::NAN, |v| v as f64)).collect());
+        return Ok(a.iter().map(|v| v.map(|v| v as f64)).collect());
     }
     Err(TableError::Invalid(format!("column {name} is not numeric")))
 }
@@ -198,7 +206,7 @@ fn summarize(
     let mut paired: Vec<[Vec<f64>; PAIRED_METRICS.len()]> =
         vec![Default::default(); controllers.len()];
     for name in METRICS {
-        let mut values: Vec<Vec<f64>> = counts
+        let mut values: Vec<Vec<Option<f64>>> = counts
             .iter()
             .map(|c| Vec::with_capacity(c.runs() as usize))
             .collect();
@@ -219,9 +227,10 @@ fn summarize(
             })?;
         }
         for (c, v) in values.into_iter().enumerate() {
-            quantiles[c].push(metric_quantiles(&v));
+            let present: Vec<f64> = v.iter().flatten().copied().collect();
+            quantiles[c].push(metric_quantiles(name, &present));
             if let Some(k) = PAIRED_METRICS.iter().position(|p| *p == name) {
-                paired[c][k] = v;
+                paired[c][k] = v.iter().map(|v| v.unwrap_or(f64::NAN)).collect();
             }
         }
     }

@@ -6,6 +6,7 @@
 //! directory and merged. The parts, their rows and the summary do not depend on the thread
 //! count, on interruptions or on sharding.
 
+pub mod baseline;
 pub mod dir;
 pub mod manifest;
 mod merge;

@@ -11,6 +11,7 @@ use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use super::TableError;
+use super::runs::FINGERPRINT;
 
 /// The columns of a runs table that verdicts need, for every row in file order.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -18,6 +19,8 @@ pub struct RunsTable {
     pub controller: Vec<String>,
     pub scenario: Vec<i64>,
     pub failed: Vec<bool>,
+    /// Each row's scenario fingerprint; `None` in tables written before it was stored.
+    pub fingerprint: Vec<Option<String>>,
     /// Every floating-point column by name; null as `None`.
     pub floats: BTreeMap<String, Vec<Option<f64>>>,
 }
@@ -58,10 +61,18 @@ impl RunsTable {
                 .as_any()
                 .downcast_ref::<BooleanArray>()
                 .ok_or_else(|| bad("failed is not a boolean column"))?;
+            let fingerprint = batch
+                .column_by_name(FINGERPRINT)
+                .and_then(|c| c.as_any().downcast_ref::<StringArray>());
             for i in 0..batch.num_rows() {
                 self.controller.push(controller.value(i).to_string());
                 self.scenario.push(scenario.value(i));
                 self.failed.push(failed.value(i));
+                self.fingerprint.push(
+                    fingerprint
+                        .filter(|f| f.is_valid(i))
+                        .map(|f| f.value(i).to_string()),
+                );
             }
             for (field, column) in batch.schema().fields().iter().zip(batch.columns()) {
                 if field.data_type() != &DataType::Float64 {

@@ -57,6 +57,9 @@ pub struct Column {
     pub value: Value,
 }
 
+/// The column of scenario fingerprints.
+pub const FINGERPRINT: &str = "scenario_fingerprint";
+
 fn finite(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)
 }
@@ -69,6 +72,7 @@ pub const COLUMNS: &[Column] = &[
     Column { name: "seed", unit: "", doc: "campaign seed", value: Value::I64(|r| r.seed as i64) },
     Column { name: "scenario", unit: "", doc: "scenario index; every controller flies every scenario", value: Value::I64(|r| r.scenario.index as i64) },
     Column { name: "controller", unit: "", doc: "controller name from the campaign file", value: Value::Str(|r| Some(r.controller.to_string())) },
+    Column { name: FINGERPRINT, unit: "", doc: "hash of every parameter the scenario was flown with (theta*, delay, command, initial states, noise and its seed, limits, changes): rows of two runs with equal fingerprints flew the same scenario, so gates pair them", value: Value::Str(|r| Some(r.scenario.fingerprint())) },
     Column { name: "theta_star_scale", unit: "", doc: "factor on the uncertainty theta*", value: Value::F64(|r| r.scenario.theta_star_scale) },
     Column { name: "theta_star", unit: "", doc: "theta* flown (scale times the nominal or dispersed theta*), column-major", value: Value::List(|r| Some(r.scenario.theta_star.clone())) },
     Column { name: "delay_ms", unit: "ms", doc: "input time delay", value: Value::F64(|r| r.scenario.delay_ms) },

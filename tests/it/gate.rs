@@ -138,8 +138,8 @@ fn broken_rules_and_missing_files_exit_with_2() {
             "controller 'lqr'",
         ),
         (
-            "[[gate]]\nmetric = \"failure_rate\"\nno_regression_vs = \"baseline\"\n",
-            "needs a baseline",
+            "[[gate]]\nmetric = \"failure_rate\"\nmax = 1.5\n",
+            "a failure rate is in [0, 1]",
         ),
         (
             "[[gate]]\nmetric = \"delay_margin_ms\"\nquantile = 0.05\nmin = 100.0\n",
@@ -235,7 +235,18 @@ fn regression_against_a_baseline_is_an_exact_test() {
         "--quiet",
     ]);
     assert!(o.status.success());
-    let (code, json) = gate(&out, &r, &["--baseline", base.to_str().unwrap()]);
+    // Its campaign file differs from the baseline's: refused unless asked for.
+    let (code, _) = gate(&out, &r, &["--baseline", base.to_str().unwrap()]);
+    assert_eq!(code, Some(2));
+    let (code, json) = gate(
+        &out,
+        &r,
+        &[
+            "--baseline",
+            base.to_str().unwrap(),
+            "--allow-foreign-baseline",
+        ],
+    );
     assert_eq!(code, Some(1), "{json}");
     let cov = json["verdicts"]
         .as_array()
@@ -244,7 +255,192 @@ fn regression_against_a_baseline_is_an_exact_test() {
         .find(|v| v["controller"] == "ocm-cov")
         .unwrap();
     assert_eq!(cov["status"], "FAIL");
-    assert!(cov["value"].as_f64().unwrap() < 0.05, "p-value {cov}");
+    assert!(cov["p_value"].as_f64().unwrap() < 0.05, "p-value {cov}");
+    let rate = cov["value"].as_f64().unwrap();
+    assert!(
+        rate > 0.0 && rate <= 1.0,
+        "the value is a failure rate: {cov}"
+    );
+    // The same scenarios were flown: paired, with the newly failing ones named and the worst
+    // one's replay command, which replays.
+    let newly: Vec<i64> = cov["newly_failing"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_i64().unwrap())
+        .collect();
+    assert!(!newly.is_empty(), "{cov}");
+    let replay = cov["replay"].as_str().unwrap();
+    assert!(
+        replay.starts_with(&format!("adaptmc replay {}", out.display())),
+        "{replay}"
+    );
+    let words: Vec<&str> = replay.split_whitespace().skip(1).collect();
+    let o = adaptmc(&words);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn without_a_baseline_regression_rules_are_skipped_unless_one_is_required() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = run_smoke(dir.path(), "run", &[]);
+    let text = format!(
+        "{PASSING}\n[[gate]]\nmetric = \"failure_rate\"\nno_regression_vs = \"baseline\"\n"
+    );
+    let r = rules(dir.path(), &text);
+    let (code, json) = gate(&run, &r, &[]);
+    assert_eq!(code, Some(0), "{json}");
+    let skipped: Vec<&serde_json::Value> = json["verdicts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|v| v["status"] == "SKIP")
+        .collect();
+    assert_eq!(skipped.len(), 6, "one per controller: {json}");
+    assert!(
+        skipped[0]["detail"]
+            .as_str()
+            .unwrap()
+            .starts_with("no baseline")
+    );
+    let o = adaptmc(&[
+        "gate",
+        run.to_str().unwrap(),
+        "--rules",
+        r.to_str().unwrap(),
+        "--require-baseline",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--require-baseline"));
+    // A baseline no rule uses is named in a warning.
+    let o = adaptmc(&[
+        "gate",
+        run.to_str().unwrap(),
+        "--rules",
+        rules(dir.path(), PASSING).to_str().unwrap(),
+        "--baseline",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("is not used: no rule checks regressions"));
+}
+
+#[test]
+fn a_foreign_or_partial_baseline_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = "[[gate]]\nmetric = \"failure_rate\"\nno_regression_vs = \"baseline\"\n";
+    let r = rules(dir.path(), text);
+    let now = run_smoke(dir.path(), "now", &["--samples", "10"]);
+    let fewer = run_smoke(dir.path(), "fewer", &["--samples", "6"]);
+    let o = adaptmc(&[
+        "gate",
+        now.to_str().unwrap(),
+        "--rules",
+        r.to_str().unwrap(),
+        "--baseline",
+        fewer.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("it flew 6 scenarios, not 10"), "{stderr}");
+    assert!(stderr.contains("--allow-foreign-baseline"), "{stderr}");
+    // Allowed: compared unpaired (other scenario counts), with warnings.
+    let o = adaptmc(&[
+        "gate",
+        now.to_str().unwrap(),
+        "--rules",
+        r.to_str().unwrap(),
+        "--baseline",
+        fewer.to_str().unwrap(),
+        "--allow-foreign-baseline",
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(
+        json["verdicts"][0]["detail"]
+            .as_str()
+            .unwrap()
+            .contains("Fisher exact, unpaired")
+    );
+    // The same seed and samples, but other Θ*: not paired (Fisher), with a warning.
+    let smoke = std::fs::read_to_string(SMOKE).unwrap();
+    let from = "theta_star_scale = { dist = \"uniform\", low = 0.5, high = 1.5 }";
+    assert!(smoke.contains(from), "the smoke campaign disperses Θ* so");
+    let other = dir.path().join("other-theta.toml");
+    std::fs::write(&other, smoke.replace(from, &from.replace("0.5", "0.6"))).unwrap();
+    let moved = dir.path().join("moved");
+    let o = adaptmc(&[
+        "run",
+        other.to_str().unwrap(),
+        "--samples",
+        "10",
+        "--out",
+        moved.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = adaptmc(&[
+        "gate",
+        moved.to_str().unwrap(),
+        "--rules",
+        r.to_str().unwrap(),
+        "--baseline",
+        now.to_str().unwrap(),
+        "--allow-foreign-baseline",
+        "--json",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for v in json["verdicts"].as_array().unwrap() {
+        let detail = v["detail"].as_str().unwrap();
+        assert!(
+            detail.contains(
+                "Fisher exact, unpaired: 10 of 10 scenarios were flown with other parameters"
+            ),
+            "{detail}"
+        );
+        assert!(
+            v["warning"].as_str().unwrap().contains("runs not paired"),
+            "{v}"
+        );
+    }
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("warning: rule 1, ocm: runs not paired"),
+        "{stderr}"
+    );
+    // A partial run (one shard of two) is no baseline.
+    let partial = dir.path().join("partial");
+    let o = adaptmc(&[
+        "run",
+        SMOKE,
+        "--samples",
+        "10",
+        "--shard",
+        "0/2",
+        "--out",
+        partial.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = adaptmc(&[
+        "gate",
+        now.to_str().unwrap(),
+        "--rules",
+        r.to_str().unwrap(),
+        "--baseline",
+        partial.to_str().unwrap(),
+        "--allow-foreign-baseline",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("is not a complete run"), "{stderr}");
 }
 
 #[test]
