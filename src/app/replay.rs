@@ -9,6 +9,7 @@ use crate::campaign::Campaign;
 use crate::cli::ReplayArgs;
 use crate::run::{fly_one, open_complete};
 use crate::table::Trace;
+use crate::table::read::same_values;
 use crate::table::runs::{COLUMNS, Row, batch, find_row};
 
 /// Exit code when the replay differs from the stored row.
@@ -94,12 +95,18 @@ pub fn run(args: &ReplayArgs) -> Result<u8> {
                 args.controller
             )
         })?;
-    let differences: Vec<&str> = COLUMNS
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| stored.column(*i) != replayed.column(*i))
-        .map(|(_, c)| c.name)
-        .collect();
+    // By value and by name: a file another tool rewrote (pyarrow, Polars) holds the same
+    // values in its own encoding, and perhaps in another column order.
+    let mut differences: Vec<&str> = Vec::new();
+    for (i, column) in COLUMNS.iter().enumerate() {
+        let same = match stored.column_by_name(column.name) {
+            Some(kept) => same_values(kept, replayed.column(i))?,
+            None => false,
+        };
+        if !same {
+            differences.push(column.name);
+        }
+    }
     if args.json {
         let mut out = metrics_json(metrics);
         for (key, value) in [
@@ -122,10 +129,11 @@ pub fn run(args: &ReplayArgs) -> Result<u8> {
             args.controller, scenario.delay_ms, scenario.theta_star_scale, scenario.step_rad
         );
         println!("  {:<24} {:>24} {:>24}", "column", "stored", "replayed");
-        for (i, column) in COLUMNS.iter().enumerate() {
+        for column in COLUMNS {
             let show = |b: &arrow::array::RecordBatch| {
-                arrow::util::display::array_value_to_string(b.column(i), 0)
-                    .unwrap_or_else(|_| "?".into())
+                b.column_by_name(column.name)
+                    .and_then(|c| arrow::util::display::array_value_to_string(c, 0).ok())
+                    .unwrap_or_else(|| "?".into())
             };
             let mark = if differences.contains(&column.name) {
                 "  <- differs"

@@ -3,10 +3,11 @@
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
-use arrow::array::RecordBatch;
-use arrow::array::{Array, BooleanArray, Float64Array, Int64Array, StringArray};
-use arrow::datatypes::DataType;
+use arrow::array::{Array, ArrayRef, BooleanArray, Float64Array, Int64Array, StringArray};
+use arrow::array::{RecordBatch, RecordBatchOptions};
+use arrow::datatypes::{DataType, Field, Schema};
 use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
@@ -40,7 +41,7 @@ impl RunsTable {
             error: source,
         })?;
         for batch in ParquetRecordBatchReaderBuilder::try_new(file)?.build()? {
-            let batch = batch?;
+            let batch = plain_batch(&batch?)?;
             let typed = |name: &str| {
                 batch
                     .column_by_name(name)
@@ -119,6 +120,7 @@ pub fn read_columns(
     let mask = ProjectionMask::columns(builder.parquet_schema(), names.iter().copied());
     for batch in builder.with_projection(mask).build()? {
         let batch = batch.map_err(|e| TableError::Invalid(format!("{}: {e}", path.display())))?;
+        let batch = plain_batch(&batch)?;
         for name in names {
             if batch.column_by_name(name).is_none() {
                 return Err(TableError::Invalid(format!(
@@ -138,4 +140,152 @@ pub fn column<'b, T: 'static>(batch: &'b RecordBatch, name: &str) -> Result<&'b 
         .column_by_name(name)
         .and_then(|c| c.as_any().downcast_ref::<T>())
         .ok_or_else(|| TableError::Invalid(format!("column {name} has the wrong type")))
+}
+
+/// The type that `data_type`'s values have whatever the writer's encoding: a dictionary is its
+/// values, large and view strings are strings, and every kind of list is a list of nullable
+/// items named "item", as adaptmc writes them. Other tools rewrite adaptmc's tables with their
+/// own choices (pyarrow names list items "element", Polars writes large strings and lists).
+pub fn plain_type(data_type: &DataType) -> DataType {
+    match data_type {
+        DataType::Dictionary(_, values) => plain_type(values),
+        DataType::LargeUtf8 | DataType::Utf8View => DataType::Utf8,
+        DataType::List(item)
+        | DataType::LargeList(item)
+        | DataType::ListView(item)
+        | DataType::LargeListView(item)
+        | DataType::FixedSizeList(item, _) => DataType::List(Arc::new(Field::new(
+            "item",
+            plain_type(item.data_type()),
+            true,
+        ))),
+        other => other.clone(),
+    }
+}
+
+/// `array` as its [`plain_type`]: the same values in the encoding adaptmc writes.
+pub fn plain(array: &ArrayRef) -> Result<ArrayRef, TableError> {
+    let to = plain_type(array.data_type());
+    if &to == array.data_type() {
+        return Ok(array.clone());
+    }
+    Ok(arrow::compute::cast(array, &to)?)
+}
+
+/// Every column of `batch` as its [`plain_type`], so that readers see one type per column
+/// whichever tool wrote the file.
+pub fn plain_batch(batch: &RecordBatch) -> Result<RecordBatch, TableError> {
+    let schema = batch.schema();
+    if schema
+        .fields()
+        .iter()
+        .all(|f| &plain_type(f.data_type()) == f.data_type())
+    {
+        return Ok(batch.clone());
+    }
+    let columns = batch
+        .columns()
+        .iter()
+        .map(plain)
+        .collect::<Result<Vec<_>, _>>()?;
+    let fields: Vec<Field> = schema
+        .fields()
+        .iter()
+        .map(|f| f.as_ref().clone().with_data_type(plain_type(f.data_type())))
+        .collect();
+    let schema = Schema::new_with_metadata(fields, schema.metadata().clone());
+    let options = RecordBatchOptions::new().with_row_count(Some(batch.num_rows()));
+    Ok(RecordBatch::try_new_with_options(
+        Arc::new(schema),
+        columns,
+        &options,
+    )?)
+}
+
+/// Whether `a` and `b` hold the same values, nulls in the same places, whatever their
+/// encodings (offsets, dictionaries, list kinds, item names).
+pub fn same_values(a: &ArrayRef, b: &ArrayRef) -> Result<bool, TableError> {
+    let (a, b) = (plain(a)?, plain(b)?);
+    Ok(a.data_type() == b.data_type() && a.to_data() == b.to_data())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use arrow::array::{DictionaryArray, LargeListArray, LargeStringArray, ListArray, StringArray};
+    use arrow::datatypes::{Float64Type, Int32Type};
+
+    fn list(values: &[Option<Vec<Option<f64>>>]) -> ListArray {
+        ListArray::from_iter_primitive::<Float64Type, _, _>(values.iter().cloned())
+    }
+
+    #[test]
+    fn equal_lists_compare_equal_in_any_encoding() {
+        let rows = [Some(vec![Some(1.0), Some(-0.5)]), None, Some(vec![])];
+        let ours: ArrayRef = Arc::new(list(&rows));
+        let large: ArrayRef = Arc::new(LargeListArray::from_iter_primitive::<Float64Type, _, _>(
+            rows.iter().cloned(),
+        ));
+        // pyarrow's item name and non-null items.
+        let element = Arc::new(Field::new("element", DataType::Float64, false));
+        let renamed: ArrayRef = Arc::new(
+            ListArray::try_new(
+                element,
+                list(&rows).offsets().clone(),
+                list(&rows).values().clone(),
+                list(&rows).nulls().cloned(),
+            )
+            .unwrap(),
+        );
+        // The second row of a longer list: other offsets.
+        let longer = list(&[Some(vec![Some(9.0)]), rows[0].clone()]);
+        let sliced: ArrayRef = Arc::new(longer.slice(1, 1));
+        for other in [&large, &renamed] {
+            assert!(same_values(&ours, other).unwrap(), "{other:?}");
+        }
+        assert!(same_values(&ours.slice(0, 1), &sliced).unwrap());
+        let changed: ArrayRef = Arc::new(list(&[Some(vec![Some(1.0), Some(-0.25)])]));
+        assert!(!same_values(&ours.slice(0, 1), &changed).unwrap());
+        let null: ArrayRef = Arc::new(list(&[None]));
+        assert!(!same_values(&ours.slice(2, 1), &null).unwrap());
+    }
+
+    #[test]
+    fn equal_strings_compare_equal_in_any_encoding() {
+        let ours: ArrayRef = Arc::new(StringArray::from(vec![Some("ocm"), None, Some("ocm")]));
+        let large: ArrayRef =
+            Arc::new(LargeStringArray::from(vec![Some("ocm"), None, Some("ocm")]));
+        let dictionary: ArrayRef = Arc::new(
+            vec![Some("ocm"), None, Some("ocm")]
+                .into_iter()
+                .collect::<DictionaryArray<Int32Type>>(),
+        );
+        assert!(same_values(&ours, &large).unwrap());
+        assert!(same_values(&ours, &dictionary).unwrap());
+        let other: ArrayRef = Arc::new(StringArray::from(vec![Some("ocm"), None, Some("mrac")]));
+        assert!(!same_values(&dictionary, &other).unwrap());
+        let numbers: ArrayRef = Arc::new(Float64Array::from(vec![1.0, 2.0, 3.0]));
+        assert!(!same_values(&ours, &numbers).unwrap());
+    }
+
+    #[test]
+    fn a_plain_batch_keeps_names_nullability_and_metadata() {
+        let field = Field::new("controller", DataType::LargeUtf8, false)
+            .with_metadata([("unit".to_string(), "ms".to_string())]);
+        let schema = Arc::new(Schema::new(vec![field]));
+        let column: ArrayRef = Arc::new(LargeStringArray::from(vec!["ocm", "mrac"]));
+        let batch = RecordBatch::try_new(schema, vec![column]).unwrap();
+        let plain = plain_batch(&batch).unwrap();
+        let field = plain.schema().field(0).clone();
+        assert_eq!(field.name(), "controller");
+        assert_eq!(field.data_type(), &DataType::Utf8);
+        assert!(!field.is_nullable());
+        assert_eq!(field.metadata().len(), 1);
+        let names = plain
+            .column(0)
+            .as_any()
+            .downcast_ref::<StringArray>()
+            .unwrap();
+        assert_eq!(names.value(1), "mrac");
+    }
 }

@@ -266,7 +266,7 @@ pub fn find_row(
     })?;
     let reader = ParquetRecordBatchReaderBuilder::try_new(file)?.build()?;
     for batch in reader {
-        let batch = batch?;
+        let batch = super::read::plain_batch(&batch?)?;
         let column = |name: &str| {
             batch
                 .column_by_name(name)

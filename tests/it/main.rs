@@ -8,6 +8,7 @@ mod kernel;
 mod laws;
 mod oracle;
 mod resume;
+mod rewrite;
 mod support;
 mod table1;
 mod verdict;
