@@ -297,3 +297,69 @@ fn bench_reports_run_steps_per_second_and_the_kernels_agreement() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("--isa") && err.contains("avx2"), "{err}");
 }
+
+/// Runs adaptmc with its standard output into a pipe whose reader takes `lines` lines, as
+/// `adaptmc ... | head -n LINES` does, then closes it; returns how it exited and its stderr.
+fn into_closed_pipe(args: &[&str], lines: usize) -> (std::process::ExitStatus, String) {
+    use std::io::BufRead;
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_adaptmc"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut reader = std::io::BufReader::new(child.stdout.take().unwrap());
+    for _ in 0..lines {
+        reader.read_line(&mut String::new()).unwrap();
+    }
+    drop(reader);
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status,
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Regression: output into a pipe closed early (`adaptmc gate DIR --json | head -1`) panicked
+/// with "failed printing to stdout: Broken pipe". It ends the process as SIGPIPE ends other
+/// tools, quietly; and when the reader had all it asked for first, with the usual exit code.
+#[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let o = adaptmc(&[
+        "run",
+        "campaigns/smoke.toml",
+        "--samples",
+        "2",
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run = run.to_str().unwrap();
+    let simulate = ["simulate", "--controller", "ocm-cov", "--duration-s", "2"];
+    let commands: [&[&str]; 5] = [
+        &["gate", run, "--baseline", run, "--json"],
+        &["gate", run, "--baseline", run],
+        &simulate,
+        &["columns"],
+        &["replay", run, "--scenario", "1", "--controller", "mrac"],
+    ];
+    for args in commands {
+        // Its exit code when nothing closes its output (gate's 1: two scenarios decide little).
+        let code = adaptmc(args).status.code();
+        // Closed before the first line, and after one (`| head -1`).
+        for lines in [0, 1] {
+            let (status, stderr) = into_closed_pipe(args, lines);
+            assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+            assert!(stderr.is_empty(), "{args:?} | head -{lines}: {stderr}");
+            assert!(
+                status.code() == code || status.signal() == Some(libc::SIGPIPE),
+                "{args:?} | head -{lines}: {status:?}"
+            );
+        }
+    }
+}
