@@ -19,3 +19,4 @@ pub mod sim;
 pub mod stats;
 pub mod summary;
 pub mod table;
+pub mod text;

@@ -18,6 +18,7 @@ use crate::metrics::{RunMetrics, measure_all_on, measure_scalar};
 use crate::model::Model;
 use crate::sim::kernel::Isa;
 use crate::sim::{Command, Flight, Integrator, SimConfig};
+use crate::text::count;
 
 /// Copies of each loop the simulator steps: the loop and its twin.
 const COPIES: f64 = 2.0;
@@ -124,11 +125,11 @@ pub fn run(args: &BenchArgs) -> Result<u8> {
         );
     }
     println!(
-        "\nkernel {:.1}x the scalar reference on {} threads; on the {} runs both flew they agree \
-         to {:.1e} (largest relative difference of any metric, in {})",
+        "\nkernel {:.1}x the scalar reference on {}; on the {} both flew they agree to {:.1e} \
+         (largest relative difference of any metric, in {})",
         all.run_steps_per_s() / reference.run_steps_per_s(),
-        threads,
-        reference.runs,
+        count(threads, "thread"),
+        count(reference.runs, "run"),
         difference,
         differing
     );
@@ -146,7 +147,7 @@ fn time(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .with_context(|| format!("cannot start {threads} threads"))?;
+        .with_context(|| format!("cannot start {}", count(threads, "thread")))?;
     let mut best: Option<(Timing, Vec<RunMetrics>)> = None;
     for _ in 0..repeat {
         let started = Instant::now();

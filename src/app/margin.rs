@@ -71,7 +71,7 @@ pub fn run(args: &MarginArgs) -> Result<u8> {
         println!("  simulation search              {verdict}");
         println!(
             "\n  search: step {} rad, {} s runs at dt {} s ({}), bisection on a {} ms grid to {} \
-             ms, then to {} ms; {} runs",
+             ms, then to {} ms; {}",
             args.plant.step_rad,
             config.duration_s,
             config.dt_s,
@@ -79,7 +79,7 @@ pub fn run(args: &MarginArgs) -> Result<u8> {
             args.search.grid_ms,
             args.search.max_ms,
             args.search.resolution_ms,
-            s.trials.len()
+            crate::text::count(s.trials.len(), "run")
         );
     }
     Ok(EXIT_OK)

@@ -11,6 +11,7 @@ use crate::gate::Rule;
 use crate::metrics::Outcome;
 use crate::run::{self, ProgressMode, RunError, RunOptions, Shard};
 use crate::summary::{ControllerSummary, OUTCOMES, PairComparison};
+use crate::text::count;
 
 /// Default root of run directories.
 const RESULTS: &str = "results";
@@ -59,19 +60,21 @@ pub fn run(args: &RunArgs) -> Result<u8> {
             Some(s) => {
                 let range = s.scenarios(campaign.samples);
                 format!(
-                    "shard {s} of {}: scenarios {} to {} of {} x {controllers} controllers = {} runs",
+                    "shard {s} of {}: scenarios {} to {} of {} x {} = {}",
                     campaign.name,
                     range.start,
                     range.end.saturating_sub(1),
                     campaign.samples,
-                    range.len() * controllers
+                    count(controllers, "controller"),
+                    count(range.len() * controllers, "run")
                 )
             }
             None => format!(
-                "{}: {} scenarios x {controllers} controllers = {} runs",
+                "{}: {} x {} = {}",
                 campaign.name,
-                campaign.samples,
-                campaign.runs()
+                count(campaign.samples, "scenario"),
+                count(controllers, "controller"),
+                count(campaign.runs(), "run")
             ),
         };
         eprintln!(
@@ -114,26 +117,27 @@ pub fn run(args: &RunArgs) -> Result<u8> {
             if let Some(seed) = args.seed {
                 again += &format!(" --seed {seed}");
             }
-            eprintln!("interrupted: {kept} of {total} runs kept; resume with {again}");
+            eprintln!(
+                "interrupted: {kept} of {} kept; resume with {again}",
+                count(total, "run")
+            );
             return Ok(super::signals::exit_code(signal));
         }
         Err(e) => return Err(e.into()),
     };
     if !args.quiet {
         let rate = report.flown as f64 / report.elapsed_s.max(1e-9);
+        let already = report.manifest.runs_owned().saturating_sub(report.flown);
         println!(
-            "results: {}\n{} runs in {:.1} s on {} threads ({rate:.0} runs/s){}\n",
+            "results: {}\n{} in {:.1} s on {} ({rate:.0} runs/s){}\n",
             report.out.display(),
-            report.flown,
+            count(report.flown, "run"),
             report.elapsed_s,
-            report.manifest.threads,
-            if report.flown < report.manifest.runs_owned() {
-                format!(
-                    "; {} runs were already in the directory",
-                    report.manifest.runs_owned() - report.flown
-                )
-            } else {
-                String::new()
+            count(report.manifest.threads, "thread"),
+            match already {
+                0 => String::new(),
+                1 => "; 1 run was already in the directory".to_string(),
+                n => format!("; {n} runs were already in the directory"),
             }
         );
         match &report.merged {
@@ -325,21 +329,21 @@ pub fn validate(file: &Path) -> Result<u8> {
     c.sampler()
         .map_err(|e| anyhow::anyhow!("{}: campaign.sampler: {e}", file.display()))?;
     println!(
-        "{}: ok\n  campaign {}: {} scenarios x {} controllers = {} runs, seed {}, sampler {}",
+        "{}: ok\n  campaign {}: {} x {} = {}, seed {}, sampler {}",
         file.display(),
         c.name,
-        c.samples,
-        c.controllers.len(),
-        c.runs(),
+        count(c.samples, "scenario"),
+        count(c.controllers.len(), "controller"),
+        count(c.runs(), "run"),
         c.seed,
         c.sampler
     );
     println!(
-        "  sim: {} s at dt {} s ({}), {} sampled dimensions",
+        "  sim: {} s at dt {} s ({}), {}",
         c.sim.duration_s,
         c.sim.dt_s,
         c.sim.integrator,
-        c.dimensions()
+        count(c.dimensions(), "sampled dimension")
     );
     for nc in &c.controllers {
         println!("  controller {}: {}", nc.name, nc.controller);

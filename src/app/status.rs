@@ -5,6 +5,7 @@ use anyhow::Result;
 
 use super::EXIT_OK;
 use crate::run::{self, RunState};
+use crate::text::count;
 
 pub fn status(dir: &std::path::Path) -> Result<u8> {
     let state = RunState::read(dir)?;
@@ -15,11 +16,10 @@ pub fn status(dir: &std::path::Path) -> Result<u8> {
 pub fn merge(dir: &std::path::Path) -> Result<u8> {
     let (manifest, merged) = run::merge(dir)?;
     println!(
-        "merged {}: {} runs in {} part{}; summary.parquet and comparisons.parquet written\n",
+        "merged {}: {} in {}; summary.parquet and comparisons.parquet written\n",
         dir.display(),
-        manifest.runs_kept(),
-        manifest.parts.len(),
-        if manifest.parts.len() == 1 { "" } else { "s" }
+        count(manifest.runs_kept(), "run"),
+        count(manifest.parts.len(), "part")
     );
     super::run::print_summary(&merged.summaries);
     Ok(EXIT_OK)

@@ -137,7 +137,9 @@ pub enum DistError {
     EmptyChoice,
     /// `weights` and `values` differ in length.
     #[error(
-        "choice needs one weight per value, got {values} values and {weights} weights; fix weights or drop it for equal weights"
+        "choice needs one weight per value, got {} and {}; fix weights or drop it for equal weights",
+        crate::text::count(*values, "value"),
+        crate::text::count(*weights, "weight")
     )]
     WeightCount {
         /// Number of values.
@@ -987,7 +989,7 @@ mod tests {
                     values: vec![1.0, 2.0],
                     weights: Some(vec![1.0]),
                 },
-                "got 2 values and 1 weights",
+                "got 2 values and 1 weight",
             ),
             (
                 Dist::Choice {

@@ -19,6 +19,7 @@ use crate::margin::Search;
 use crate::metrics::{Outcome, RunMetrics};
 use crate::model::{Basis, Design, Model, Plant, gtm_pitch, gtm_pitch_design};
 use crate::sim::{Integrator, SimConfig};
+use crate::text::count;
 
 /// A campaign ready to run.
 #[derive(Clone, Debug)]
@@ -359,7 +360,8 @@ fn resolve_plant(
             if let Some(names) = &p.state_names {
                 if names.len() != n {
                     return Err(err(format!(
-                        "plant.state_names needs {n} names, one a state; got {}",
+                        "plant.state_names needs {}, one a state; got {}",
+                        count(n, "name"),
                         names.len()
                     )));
                 }
@@ -483,7 +485,11 @@ fn check_vec(
     if params.len() != len {
         return Err(ctx.err(
             params.first().map(Spanned::span),
-            format!("{key} needs {len} entries ({what}), got {}", params.len()),
+            format!(
+                "{key} needs {} ({what}), got {}",
+                count(len, "entry"),
+                params.len()
+            ),
         ));
     }
     params

@@ -94,7 +94,7 @@ impl Plant {
         }
         if b.nrows() != n || b.ncols() == 0 {
             return Err(ModelError::Shape(format!(
-                "B must have n = {n} rows and at least one column, got {}x{}",
+                "B must have one row a state (n = {n}) and at least one column, got {}x{}",
                 b.nrows(),
                 b.ncols()
             )));

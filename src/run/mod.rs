@@ -51,7 +51,7 @@ pub enum RunError {
     #[error("{0}")]
     Busy(String),
     /// A signal stopped the run; its complete parts are kept.
-    #[error("interrupted: {kept} of {total} runs kept")]
+    #[error("interrupted: {kept} of {} kept", crate::text::count(*total, "run"))]
     Interrupted {
         signal: usize,
         kept: usize,
@@ -557,7 +557,10 @@ pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunEr
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .map_err(|e| RunError::Invalid(format!("cannot start {threads} threads: {e}")))?;
+        .map_err(|e| {
+            let threads = crate::text::count(threads, "thread");
+            RunError::Invalid(format!("cannot start {threads}: {e}"))
+        })?;
     let mut writer = Writer::open(campaign, options, threads)?;
     let controllers = campaign.controllers.len();
     let todo = pieces(

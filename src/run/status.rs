@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use super::manifest::{Damage, Manifest, Shard};
 use super::{RunError, read_manifest, read_manifest_file};
+use crate::text;
 
 /// The state of a run directory.
 #[derive(Clone, Debug)]
@@ -74,7 +75,11 @@ pub fn ranges_text(ranges: &[Range<usize>]) -> String {
         .collect();
     let more = ranges.len().saturating_sub(shown.len());
     if more > 0 {
-        format!("{} and {more} more ranges", shown.join(", "))
+        format!(
+            "{} and {}",
+            shown.join(", "),
+            text::count(more, "more range")
+        )
     } else {
         shown.join(", ")
     }
@@ -174,14 +179,13 @@ impl RunState {
         }
         match self {
             RunState::Whole { manifest: m, .. } => {
-                let parts = m.parts.len();
-                let s = if parts == 1 { "" } else { "s" };
+                let parts = text::count(m.parts.len(), "part");
                 if m.is_complete() {
                     lines.push(format!(
-                        "complete: {} runs ({} scenarios x {} controllers) in {parts} part{s}{}",
-                        m.runs_kept(),
-                        m.samples,
-                        m.controllers.len(),
+                        "complete: {} ({} x {}) in {parts}{}",
+                        text::count(m.runs_kept(), "run"),
+                        text::count(m.samples, "scenario"),
+                        text::count(m.controllers.len(), "controller"),
                         if damage.is_empty() {
                             ", checksums verified"
                         } else {
@@ -191,9 +195,9 @@ impl RunState {
                 } else {
                     let missing = m.missing();
                     lines.push(format!(
-                        "partial: {} of {} runs kept in {parts} part{s}{}",
+                        "partial: {} of {} kept in {parts}{}",
                         m.runs_kept(),
-                        m.runs,
+                        text::count(m.runs, "run"),
                         if missing.is_empty() {
                             "; every part is in, the summary is not written".to_string()
                         } else {
@@ -213,16 +217,19 @@ impl RunState {
                     .filter(|(_, m)| m.as_ref().is_some_and(Manifest::is_complete))
                     .count();
                 lines.push(format!(
-                    "sharded: {done} of {count} shards complete, not merged"
+                    "sharded: {done} of {} complete, not merged",
+                    text::count(*count, "shard")
                 ));
                 for (shard, m) in shards {
                     let state = match m {
                         None => "not started".to_string(),
-                        Some(m) if m.is_complete() => format!("complete, {} runs", m.runs_kept()),
+                        Some(m) if m.is_complete() => {
+                            format!("complete, {}", text::count(m.runs_kept(), "run"))
+                        }
                         Some(m) => format!(
-                            "partial, {} of {} runs; scenarios missing: {}",
+                            "partial, {} of {}; scenarios missing: {}",
                             m.runs_kept(),
-                            m.runs_owned(),
+                            text::count(m.runs_owned(), "run"),
                             ranges_text(&m.missing())
                         ),
                     };
