@@ -8,7 +8,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{ProgressBar, ProgressState, ProgressStyle};
 
 /// How progress is shown.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -35,9 +35,14 @@ impl Progress {
         let terminal = std::io::stderr().is_terminal();
         let bar = (mode == Mode::Auto && terminal).then(|| {
             let bar = ProgressBar::new(total);
+            // The rate as the plain lines give it, `54 runs/s`, not indicatif's `54.4812/s`.
+            let rate = |state: &ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = write!(w, "{:.0} runs/s", state.per_sec());
+            };
             bar.set_style(
-                ProgressStyle::with_template("{bar:40} {pos}/{len} runs  {per_sec}  ETA {eta}")
-                    .expect("valid template"),
+                ProgressStyle::with_template("{bar:40} {pos}/{len} runs  {rate}  ETA {eta}")
+                    .expect("valid template")
+                    .with_key("rate", rate),
             );
             bar
         });
