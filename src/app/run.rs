@@ -346,7 +346,16 @@ pub fn validate(file: &Path) -> Result<u8> {
         count(c.dimensions(), "sampled dimension")
     );
     for nc in &c.controllers {
-        println!("  controller {}: {}", nc.name, nc.controller);
+        // A dispersed reset threshold replaces the controller's own in every run.
+        let text = match (&c.dispersion.reset_threshold, nc.controller.gain.reset) {
+            (Some(dist), Some(reset)) => nc.controller.describe_reset_threshold(&format!(
+                "{}{dist} (dispersion.reset_threshold, in place of {})",
+                if dist.is_fixed() { "" } else { "dispersed: " },
+                reset.threshold
+            )),
+            _ => nc.controller.to_string(),
+        };
+        println!("  controller {}: {text}", nc.name);
     }
     if let Some(search) = &c.delay_margin {
         println!(

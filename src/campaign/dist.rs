@@ -326,6 +326,41 @@ impl Dist {
     }
 }
 
+impl fmt::Display for Dist {
+    /// `0.02`, `uniform in [0.5, 1.5]`, `normal, mean 50, std 10`, `truncated-normal, mean 0.1,
+    /// std 0.05, in [0.02, 0.2]`, `log-uniform in [100, 10000]`, `one of [0, 50, 100], weights
+    /// [1, 1, 2]`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let list = |v: &[f64]| {
+            let items: Vec<String> = v.iter().map(f64::to_string).collect();
+            format!("[{}]", items.join(", "))
+        };
+        match self {
+            Dist::Fixed { value } => write!(f, "{value}"),
+            Dist::Uniform { low, high } | Dist::LogUniform { low, high } => {
+                write!(f, "{} in [{low}, {high}]", self.name())
+            }
+            Dist::Normal { mean, std } => write!(f, "normal, mean {mean}, std {std}"),
+            Dist::TruncatedNormal {
+                mean,
+                std,
+                low,
+                high,
+            } => write!(
+                f,
+                "truncated-normal, mean {mean}, std {std}, in [{low}, {high}]"
+            ),
+            Dist::Choice { values, weights } => {
+                write!(f, "one of {}", list(values))?;
+                match weights {
+                    Some(w) => write!(f, ", weights {}", list(w)),
+                    None => Ok(()),
+                }
+            }
+        }
+    }
+}
+
 impl<'de> Deserialize<'de> for Dist {
     fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
         deserializer.deserialize_any(DistVisitor)
@@ -674,6 +709,21 @@ mod tests {
     fn in_support(d: &Dist, x: f64) -> bool {
         let (lo, hi) = d.support();
         x.is_finite() && lo <= x && x <= hi
+    }
+
+    #[test]
+    fn distributions_read_as_written() {
+        let shown: Vec<String> = examples().iter().map(Dist::to_string).collect();
+        assert_eq!(shown[0], "0.02");
+        assert_eq!(shown[1], "uniform in [0.5, 1.5]");
+        assert_eq!(shown[2], "normal, mean 50, std 10");
+        assert_eq!(
+            shown[3],
+            "truncated-normal, mean 0.1, std 0.05, in [0.02, 0.2]"
+        );
+        assert_eq!(shown[8], "log-uniform in [100, 10000]");
+        assert_eq!(shown[9], "one of [0, 50, 100], weights [1, 1, 2]");
+        assert_eq!(shown[10], "one of [3, 1, 2]");
     }
 
     #[test]

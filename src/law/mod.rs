@@ -119,16 +119,43 @@ impl Controller {
     pub fn is_adaptive(&self) -> bool {
         self.law.adapts()
     }
+
+    /// The one-line description with `threshold` written for the reset threshold: a
+    /// campaign's `dispersion.reset_threshold` replaces the controller's own in every run.
+    pub fn describe_reset_threshold(&self, threshold: &str) -> String {
+        Described {
+            controller: self,
+            reset_threshold: Some(threshold),
+        }
+        .to_string()
+    }
 }
 
 impl std::fmt::Display for Controller {
     /// A one-line description: `ocm (nu 0.2), covariance gain (gamma 3000, eta 0.4, beta 0)`.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}", self.law)?;
-        if !self.law.adapts() {
+        let described = Described {
+            controller: self,
+            reset_threshold: None,
+        };
+        std::fmt::Display::fmt(&described, f)
+    }
+}
+
+/// A controller's description, its reset threshold written as given or as its own value.
+struct Described<'a> {
+    controller: &'a Controller,
+    reset_threshold: Option<&'a str>,
+}
+
+impl std::fmt::Display for Described<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let controller = self.controller;
+        write!(f, "{}", controller.law)?;
+        if !controller.law.adapts() {
             return Ok(());
         }
-        let g = &self.gain;
+        let g = &controller.gain;
         write!(f, ", {} gain (gamma {}", g.kind(), g.gamma0)?;
         if let Some(Covariance {
             beta,
@@ -148,7 +175,10 @@ impl std::fmt::Display for Controller {
             write!(f, ", projection R0 {r0}")?;
         }
         if let Some(reset) = g.reset {
-            write!(f, ", reset above |e| {}", reset.threshold)?;
+            match self.reset_threshold {
+                Some(threshold) => write!(f, ", reset above |e| {threshold}")?,
+                None => write!(f, ", reset above |e| {}", reset.threshold)?,
+            }
             if let Some(gc) = reset.gamma_c {
                 write!(f, " to gamma {gc}")?;
             }

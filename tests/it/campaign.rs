@@ -524,3 +524,30 @@ std = [0.0001, 0.0001, 0.0002]
     ]);
     assert_eq!(replay["matches_stored_row"], true, "{replay}");
 }
+
+/// Regression: a dispersed reset threshold replaced the controller's own in every run, while
+/// `validate` printed the controller's.
+#[test]
+fn validate_shows_a_dispersed_reset_threshold_as_dispersed() {
+    let o = adaptmc(&["validate", "campaigns/nightly.toml"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let line = stdout
+        .lines()
+        .find(|l| l.contains("controller ocm-cov-reset:"))
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!(
+        line.contains(
+            "reset above |e| dispersed: log-uniform in [0.005, 0.05] \
+             (dispersion.reset_threshold, in place of 0.02)"
+        ),
+        "{line}"
+    );
+    // Controllers without a reset are shown as they are.
+    assert!(
+        stdout.contains(
+            "controller ocm-cov: ocm (nu 0.2), covariance gain (gamma 3000, eta 0.4, beta 0)\n"
+        ),
+        "{stdout}"
+    );
+}
