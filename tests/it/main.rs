@@ -7,6 +7,7 @@ mod gate;
 mod kernel;
 mod laws;
 mod oracle;
+mod readme;
 mod resume;
 mod rewrite;
 mod support;
