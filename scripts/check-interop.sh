@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Interop check: two fresh runs of the smoke campaign, read by real Polars, DuckDB and pandas
-# from PyPI in a virtual environment (target/interop-venv), with the queries of scripts/interop.py.
+# from PyPI in a virtual environment (target/interop-venv), with the queries of scripts/interop.py;
+# runs stopped by signals read as they stand; and a run rewritten by pyarrow in every common codec
+# read back by adaptmc's gate and replay.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 venv=${ADAPTMC_VENV:-target/interop-venv}
@@ -39,3 +41,50 @@ interrupt KILL --resume
 "$venv/bin/python" scripts/partial.py "$partial"
 target/release/adaptmc run campaigns/smoke.toml --samples 1500 --out "$partial" --quiet --resume
 target/release/adaptmc status "$partial"
+
+# A run whose runs table pyarrow rewrote, with its defaults (snappy) and with gzip, lz4 and zstd,
+# each into a copy of the run directory with its manifest updated (scripts/rewrite.py says why a
+# copy): its status is complete, gate gives the verdicts it gives on adaptmc's own files (the
+# rewrite as the run and as the baseline), and replay finds every row it flies unchanged. Two
+# parts, so that each part keeps its name.
+rewrites="$root/rewrites"
+original="$rewrites/original"
+target/release/adaptmc run campaigns/smoke.toml --samples 300 --out "$original" --quiet
+cat > "$rewrites/rules.toml" <<'RULES'
+[[gate]]
+controller = "ocm-cov"
+metric = "failure_rate"
+max = 0.5
+confidence = 0.9
+
+[[gate]]
+metric = "max_abs_q"
+quantile = 0.5
+max = 100.0
+
+[[gate]]
+metric = "failure_rate"
+no_regression_vs = "baseline"
+RULES
+verdicts() { # RUN BASELINE: gate's verdicts on RUN against BASELINE, as one line of JSON
+  target/release/adaptmc gate "$1" --rules "$rewrites/rules.toml" --baseline "$2" --json |
+    "$venv/bin/python" -c 'import json, sys; print(json.dumps(json.load(sys.stdin)["verdicts"]))'
+}
+expected=$(verdicts "$original" "$original")
+for codec in default gzip lz4 zstd; do
+  copy="$rewrites/$codec"
+  "$venv/bin/python" scripts/rewrite.py "$original" "$copy" "$codec"
+  target/release/adaptmc status "$copy"
+  for run_and_baseline in "$copy $original" "$original $copy"; do
+    # shellcheck disable=SC2086 # two paths without spaces (mktemp's)
+    [ "$(verdicts $run_and_baseline)" = "$expected" ] ||
+      { echo "FAIL: gate $run_and_baseline ($codec) gives other verdicts" >&2; exit 1; }
+  done
+  for scenario in 0 299; do
+    for controller in none mrac ocm ocm-cov ocm-cov-beta0.5 ocm-norm; do
+      out=$(target/release/adaptmc replay "$copy" --scenario "$scenario" --controller "$controller") ||
+        { echo "$out" >&2; echo "FAIL: replay of the $codec rewrite" >&2; exit 1; }
+    done
+  done
+  echo "ok: pyarrow's $codec rewrite: complete, the same verdicts, every replay matches"
+done
