@@ -137,7 +137,9 @@ pub enum DistError {
     EmptyChoice,
     /// `weights` and `values` differ in length.
     #[error(
-        "choice needs one weight per value, got {values} values and {weights} weights; fix weights or drop it for equal weights"
+        "choice needs one weight per value, got {} and {}; fix weights or drop it for equal weights",
+        crate::text::count(*values, "value"),
+        crate::text::count(*weights, "weight")
     )]
     WeightCount {
         /// Number of values.
@@ -319,6 +321,41 @@ impl Dist {
                 let total: f64 = (0..values.len()).map(weight).sum();
                 let sum: f64 = values.iter().enumerate().map(|(i, v)| weight(i) * v).sum();
                 sum / total
+            }
+        }
+    }
+}
+
+impl fmt::Display for Dist {
+    /// `0.02`, `uniform in [0.5, 1.5]`, `normal, mean 50, std 10`, `truncated-normal, mean 0.1,
+    /// std 0.05, in [0.02, 0.2]`, `log-uniform in [100, 10000]`, `one of [0, 50, 100], weights
+    /// [1, 1, 2]`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let list = |v: &[f64]| {
+            let items: Vec<String> = v.iter().map(f64::to_string).collect();
+            format!("[{}]", items.join(", "))
+        };
+        match self {
+            Dist::Fixed { value } => write!(f, "{value}"),
+            Dist::Uniform { low, high } | Dist::LogUniform { low, high } => {
+                write!(f, "{} in [{low}, {high}]", self.name())
+            }
+            Dist::Normal { mean, std } => write!(f, "normal, mean {mean}, std {std}"),
+            Dist::TruncatedNormal {
+                mean,
+                std,
+                low,
+                high,
+            } => write!(
+                f,
+                "truncated-normal, mean {mean}, std {std}, in [{low}, {high}]"
+            ),
+            Dist::Choice { values, weights } => {
+                write!(f, "one of {}", list(values))?;
+                match weights {
+                    Some(w) => write!(f, ", weights {}", list(w)),
+                    None => Ok(()),
+                }
             }
         }
     }
@@ -675,6 +712,21 @@ mod tests {
     }
 
     #[test]
+    fn distributions_read_as_written() {
+        let shown: Vec<String> = examples().iter().map(Dist::to_string).collect();
+        assert_eq!(shown[0], "0.02");
+        assert_eq!(shown[1], "uniform in [0.5, 1.5]");
+        assert_eq!(shown[2], "normal, mean 50, std 10");
+        assert_eq!(
+            shown[3],
+            "truncated-normal, mean 0.1, std 0.05, in [0.02, 0.2]"
+        );
+        assert_eq!(shown[8], "log-uniform in [100, 10000]");
+        assert_eq!(shown[9], "one of [0, 50, 100], weights [1, 1, 2]");
+        assert_eq!(shown[10], "one of [3, 1, 2]");
+    }
+
+    #[test]
     fn examples_are_valid() {
         for d in examples() {
             assert_eq!(d.validate(), Ok(()), "{d:?}");
@@ -987,7 +1039,7 @@ mod tests {
                     values: vec![1.0, 2.0],
                     weights: Some(vec![1.0]),
                 },
-                "got 2 values and 1 weights",
+                "got 2 values and 1 weight",
             ),
             (
                 Dist::Choice {
