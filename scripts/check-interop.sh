@@ -45,7 +45,8 @@ target/release/adaptmc status "$partial"
 # A run whose runs table pyarrow rewrote, with its defaults (snappy) and with gzip, lz4 and zstd,
 # each into a copy of the run directory with its manifest updated (scripts/rewrite.py says why a
 # copy): its status is complete, gate gives the verdicts it gives on adaptmc's own files (the
-# rewrite as the run and as the baseline), and replay finds every row it flies unchanged. Two
+# rewrite as the run and as the baseline), show finds the same summary, reasons and worst rows,
+# and replay finds every row it flies unchanged. Two
 # parts, so that each part keeps its name.
 rewrites="$root/rewrites"
 original="$rewrites/original"
@@ -70,7 +71,15 @@ verdicts() { # RUN BASELINE: gate's verdicts on RUN against BASELINE, as one lin
   target/release/adaptmc gate "$1" --rules "$rewrites/rules.toml" --baseline "$2" --json |
     "$venv/bin/python" -c 'import json, sys; print(json.dumps(json.load(sys.stdin)["verdicts"]))'
 }
+shown() { # RUN: what `adaptmc show` finds in RUN (but its paths), as one line of JSON
+  target/release/adaptmc show "$1" --json | "$venv/bin/python" -c '
+import json, sys
+d = json.load(sys.stdin)
+worst = [(w["scenario"], w["controller"], w["value"], w["failure_reason"]) for w in d["worst"]]
+print(json.dumps([d["summary"], d["failure_reasons"], d["comparisons"], worst]))'
+}
 expected=$(verdicts "$original" "$original")
+expected_show=$(shown "$original")
 for codec in default gzip lz4 zstd; do
   copy="$rewrites/$codec"
   "$venv/bin/python" scripts/rewrite.py "$original" "$copy" "$codec"
@@ -80,11 +89,13 @@ for codec in default gzip lz4 zstd; do
     [ "$(verdicts $run_and_baseline)" = "$expected" ] ||
       { echo "FAIL: gate $run_and_baseline ($codec) gives other verdicts" >&2; exit 1; }
   done
+  [ "$(shown "$copy")" = "$expected_show" ] ||
+    { echo "FAIL: show of the $codec rewrite finds other rows" >&2; exit 1; }
   for scenario in 0 299; do
     for controller in none mrac ocm ocm-cov ocm-cov-beta0.5 ocm-norm; do
       out=$(target/release/adaptmc replay "$copy" --scenario "$scenario" --controller "$controller") ||
         { echo "$out" >&2; echo "FAIL: replay of the $codec rewrite" >&2; exit 1; }
     done
   done
-  echo "ok: pyarrow's $codec rewrite: complete, the same verdicts, every replay matches"
+  echo "ok: pyarrow's $codec rewrite: complete, the same verdicts and show, every replay matches"
 done

@@ -9,11 +9,12 @@ use serde_json::{Value, json};
 use super::{EXIT_OK, json_number};
 use crate::campaign::file::GateSpec;
 use crate::cli::{GateArgs, PlanArgs};
-use crate::gate::{self, Rule, Suite, Verdict, junit_xml, plural};
+use crate::gate::{self, Rule, Suite, Verdict, junit_xml};
 use crate::run::baseline::Identity;
 use crate::run::manifest::Manifest;
 use crate::run::open_complete;
 use crate::table::read::RunsTable;
+use crate::text::count;
 
 /// A rules file: `[[gate]]` tables and nothing else.
 #[derive(Deserialize)]
@@ -109,10 +110,9 @@ pub fn run(args: &GateArgs) -> Result<u8> {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!(
-            "gate {} ({} {})\n",
+            "gate {} ({})\n",
             args.dir.display(),
-            rules.len(),
-            plural(rules.len() as u64, "rule")
+            count(rules.len(), "rule")
         );
         print_verdicts(&verdicts, &args.dir);
     }
@@ -224,10 +224,9 @@ pub fn plan(args: &PlanArgs) -> Result<u8> {
         );
     } else {
         println!(
-            "{runs} runs with at most {} {} demonstrate a failure rate below {} at {}% \
+            "{runs} runs with at most {} demonstrate a failure rate below {} at {}% \
              confidence (exact one-sided Clopper-Pearson)",
-            args.allowed_failures,
-            plural(args.allowed_failures, "failure"),
+            count(args.allowed_failures as usize, "failure"),
             args.max_rate,
             args.confidence * 100.0
         );

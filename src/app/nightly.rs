@@ -9,10 +9,11 @@ use anyhow::{Context, Result, bail};
 use super::gate::print_verdicts;
 use crate::campaign::Campaign;
 use crate::cli::NightlyArgs;
-use crate::gate::{self, Check, Rule, Status, Suite, Verdict, junit_xml, plural};
+use crate::gate::{self, Check, Rule, Status, Suite, Verdict, junit_xml};
 use crate::run::baseline::{self, Identity};
 use crate::run::{self, ProgressMode, RunOptions, open_complete};
 use crate::table::read::RunsTable;
+use crate::text::count;
 
 pub fn run(args: &NightlyArgs) -> Result<u8> {
     let date = match &args.date {
@@ -277,10 +278,9 @@ fn night_line(date: &str, suites: &[Suite]) -> String {
         .collect();
     let all: Vec<Verdict> = suites.iter().flat_map(|s| s.verdicts.clone()).collect();
     format!(
-        "night {date}: {} ({} {}: {})",
+        "night {date}: {} ({}: {})",
         verdict_word(&all),
-        suites.len(),
-        plural(suites.len() as u64, "campaign"),
+        count(suites.len(), "campaign"),
         each.join(", ")
     )
 }

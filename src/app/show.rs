@@ -124,7 +124,7 @@ pub fn run(args: &ShowArgs) -> Result<u8> {
     match &gate {
         Some(g) => print_gate(g),
         None => println!(
-            "\nnot gated (adaptmc gate {} keeps its verdicts here)",
+            "\nnot gated yet (adaptmc gate {} keeps its verdicts in {GATE_FILE})",
             dir.display()
         ),
     }

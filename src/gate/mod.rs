@@ -26,6 +26,7 @@ use crate::stats::{
 };
 use crate::summary::METRICS;
 use crate::table::read::RunsTable;
+use crate::text::count;
 
 /// Default confidence of a regression test: a rise significant at the 5 % level fails.
 const REGRESSION_CONFIDENCE: f64 = 0.95;
@@ -412,7 +413,11 @@ fn failure_rate(t: &RunsTable, controller: &str, limit: Limit, confidence: Optio
     let k = rows.iter().filter(|&&i| t.failed[i]).count() as u64;
     let rate = k as f64 / n.max(1) as f64;
     let (Limit::Max(threshold) | Limit::Min(threshold)) = limit;
-    let failures = format!("{k} {} in {n} {}", plural(k, "failure"), plural(n, "run"));
+    let failures = format!(
+        "{} in {}",
+        count(k as usize, "failure"),
+        count(n as usize, "run")
+    );
     let Some(c) = confidence else {
         return Outcome {
             status: if beyond(limit, rate) {
@@ -442,8 +447,8 @@ fn failure_rate(t: &RunsTable, controller: &str, limit: Limit, confidence: Optio
             crate::stats::runs_needed(v, c, k)
                 .map(|runs| {
                     format!(
-                        "; {runs} runs with at most {k} {} would decide",
-                        plural(k, "failure")
+                        "; {runs} runs with at most {} would decide",
+                        count(k as usize, "failure")
                     )
                 })
                 .unwrap_or_default()
@@ -460,15 +465,6 @@ fn failure_rate(t: &RunsTable, controller: &str, limit: Limit, confidence: Optio
         bound: Some(bound),
         limit: Some(threshold),
         detail,
-    }
-}
-
-/// `word` with an s unless there is one.
-pub fn plural(count: u64, word: &str) -> String {
-    if count == 1 {
-        word.to_string()
-    } else {
-        format!("{word}s")
     }
 }
 
@@ -508,12 +504,12 @@ fn quantile_check(
     let observed = quantile_ranked(&values, q).unwrap_or(f64::NAN);
     let (Limit::Max(threshold) | Limit::Min(threshold)) = limit;
     let n = values.len();
-    let count = |f: &dyn Fn(&f64) -> bool| values.iter().filter(|v| f(v)).count();
-    let mut of = format!("q{q} of {n} {}", plural(n as u64, "value"));
+    let how_many = |f: &dyn Fn(&f64) -> bool| values.iter().filter(|v| f(v)).count();
+    let mut of = format!("q{q} of {}", count(n, "value"));
     let odd: Vec<String> = [
-        (count(&|v| v.is_nan()), "NaN, ranked worst"),
-        (count(&|v| *v == f64::INFINITY), "+inf"),
-        (count(&|v| *v == f64::NEG_INFINITY), "-inf"),
+        (how_many(&|v| v.is_nan()), "NaN, ranked worst"),
+        (how_many(&|v| *v == f64::INFINITY), "+inf"),
+        (how_many(&|v| *v == f64::NEG_INFINITY), "-inf"),
     ]
     .into_iter()
     .filter(|(k, _)| *k > 0)
@@ -555,8 +551,8 @@ fn quantile_check(
     );
     if status == Status::Inconclusive {
         let passing = match limit {
-            Limit::Max(v) => count(&|x| !x.is_nan() && *x <= v),
-            Limit::Min(v) => count(&|x| !x.is_nan() && *x < v),
+            Limit::Max(v) => how_many(&|x| !x.is_nan() && *x <= v),
+            Limit::Min(v) => how_many(&|x| !x.is_nan() && *x < v),
         };
         detail += &match quantile_runs_needed(n as u64, passing as u64, q, c) {
             Some(runs) => format!("; about {runs} runs with the same share would decide"),
@@ -677,7 +673,11 @@ fn listed(t: &RunsTable, rows: &[usize]) -> String {
     };
     format!(
         " ({} {}{tail})",
-        plural(rows.len() as u64, "scenario"),
+        if rows.len() == 1 {
+            "scenario"
+        } else {
+            "scenarios"
+        },
         shown.join(", ")
     )
 }
