@@ -1,5 +1,10 @@
 //! JUnit XML for CI servers: a test suite per campaign run, a test case per (rule, controller).
 //! FAIL and INCONCLUSIVE are failures (with their numbers), SKIP is skipped.
+//!
+//! The document conforms to the JUnit schema of Jenkins' xUnit plugin, the one Jenkins checks
+//! reports against (`scripts/junit/junit-10.xsd`; `scripts/check-junit.sh` validates real
+//! output with it). That schema allows `skipped` on a `testsuite` but not on `testsuites`, so
+//! skips are counted per suite only.
 
 use std::fmt::Write;
 
@@ -39,10 +44,9 @@ pub fn junit_xml(suites: &[Suite]) -> String {
     let mut xml = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
         xml,
-        "<testsuites name=\"adaptmc gate\" tests=\"{}\" failures=\"{}\" errors=\"0\" skipped=\"{}\">",
+        "<testsuites name=\"adaptmc gate\" tests=\"{}\" failures=\"{}\" errors=\"0\">",
         all.len(),
         count(&all, &[Status::Fail, Status::Inconclusive]),
-        count(&all, &[Status::Skip])
     );
     for Suite {
         campaign,
@@ -123,5 +127,32 @@ mod tests {
         }]);
         assert!(xml.contains("ocm&lt;cov&gt;") && xml.contains("5 &amp; 10"));
         assert!(!xml.contains("<= 0.01"));
+    }
+
+    #[test]
+    fn skips_are_counted_per_suite_not_on_testsuites() {
+        // Jenkins' JUnit schema rejects a `skipped` attribute on `testsuites`.
+        let v = Verdict {
+            rule: 1,
+            label: "no regression".into(),
+            controller: "ocm".into(),
+            status: Status::Skip,
+            value: None,
+            bound: None,
+            limit: None,
+            detail: "no baseline".into(),
+        };
+        let xml = junit_xml(&[Suite {
+            campaign: "smoke".into(),
+            name: "smoke 2026-12-14".into(),
+            verdicts: vec![v],
+        }]);
+        let doc = roxmltree::Document::parse(&xml).unwrap();
+        let root = doc.root_element();
+        assert_eq!(root.tag_name().name(), "testsuites");
+        assert_eq!(root.attribute("skipped"), None);
+        let suite = root.first_element_child().unwrap();
+        assert_eq!(suite.attribute("skipped"), Some("1"));
+        assert_eq!(suite.attribute("tests"), Some("1"));
     }
 }
