@@ -27,7 +27,7 @@ use std::fmt;
 const EPS: f64 = f64::EPSILON / 2.0;
 
 /// Standardized bound beyond which the normal tail mass underflows (Q(38) ≈ 1e-316), so
-/// truncated normals there use the exponential shape of the tail instead of the CDF.
+/// truncated normals there measure tail mass in units of φ(low) instead of with the CDF.
 const FAR_TAIL: f64 = 35.0;
 
 /// How many standard deviations from the mean a normal sample can reach (8.2 at `EPS`),
@@ -538,41 +538,106 @@ fn phi_inv(p: f64) -> f64 {
 }
 
 /// Standard normal upper tail Q(x) = 1 − Φ(x), accurate where Φ(x) rounds to 1.
+///
+/// statrs 0.19.1's erfc, behind its `sf`, is off by up to 1e-10 relative for arguments above
+/// 0.5 (its per-interval constants are cut to ten digits), while its inverse is good to 2e-16.
+/// So erfc's p₀ is refined by one Newton step through the inverse: x₀ = Q⁻¹(p₀) is exact for
+/// p₀, and Q(x) = p₀ − φ(x₀)(x − x₀), up to a term x₀ φ(x₀)(x − x₀)²/2 below 1e-20 of Q.
 fn q(x: f64) -> f64 {
-    std_normal().sf(x)
+    let n = std_normal();
+    let p0 = n.sf(x);
+    if !(p0 > 0.0 && p0 < 1.0) {
+        return p0;
+    }
+    let x0 = -phi_inv(p0);
+    p0 - n.pdf(x0) * (x - x0)
 }
 
 /// Quantile at `u` of the standard normal truncated to `[a, b]`.
 ///
 /// Each bound's tail is computed where it is small: the upper tail when the window is above
-/// the mean, by mirroring when it is below, and plain Φ when it straddles the mean (then
-/// neither Φ(a) nor Φ(b) loses precision where it matters).
+/// the mean, by mirroring when it is below, and [`straddling_quantile`] when it straddles
+/// the mean.
 fn truncated_quantile(a: f64, b: f64, u: f64) -> f64 {
     let z = if a >= 0.0 {
         upper_quantile(a, b, u)
     } else if b <= 0.0 {
         -upper_quantile(-b, -a, 1.0 - u)
     } else {
-        let (pa, pb) = (1.0 - q(a), 1.0 - q(b));
-        phi_inv(pa + u * (pb - pa))
+        straddling_quantile(a, b, u)
     };
     clamp(z, a, b)
+}
+
+/// Quantile for `a < 0 < b`, from the nearer end: Φ⁻¹(Φ(a) + u m) in the lower half and
+/// −Φ⁻¹(Q(b) + (1 − u) m) in the upper, with m = Φ(b) − Φ(a).
+///
+/// Φ(a) = Q(−a) and Q(b) are both below 1/2 and keep their digits; writing Φ(a) as 1 − Q(a)
+/// instead loses them (1.7e-12 relative error in the quantile for a = −5 at u = 1e-6), and a
+/// target near 1 would lose them in Φ⁻¹.
+fn straddling_quantile(a: f64, b: f64, u: f64) -> f64 {
+    let (pa, qb) = (q(-a), q(b));
+    let mass = (1.0 - pa) - qb;
+    let lower = pa + u * mass;
+    if lower <= 0.5 {
+        phi_inv(lower)
+    } else {
+        -phi_inv(qb + (1.0 - u) * mass)
+    }
 }
 
 /// Quantile for `0 <= a < b`, via Q: x = Q⁻¹(Q(a) − u (Q(a) − Q(b))), with Q⁻¹(p) = −Φ⁻¹(p).
 fn upper_quantile(a: f64, b: f64, u: f64) -> f64 {
     if a >= FAR_TAIL {
-        return exponential_tail_quantile(a, b, u);
+        return far_tail_quantile(a, b, u);
     }
     let (qa, qb) = (q(a), q(b));
     -phi_inv(qa - u * (qa - qb))
 }
 
-/// Far in the tail exp(−x²/2) ≈ exp(−a²/2) exp(−a (x − a)): an exponential of rate `a`
-/// from `a`, truncated at `b`. Relative error in x − a is O(1/a²), below 1e-3 here.
-fn exponential_tail_quantile(a: f64, b: f64, u: f64) -> f64 {
-    let mass = -(-a * (b - a)).exp_m1();
-    a - (-u * mass).ln_1p() / a
+/// Quantile for `FAR_TAIL <= a < b`, where Q underflows, in units of φ(a).
+///
+/// With d = x − a, the mass from a to x is φ(a) D(d), and the quantile solves
+/// D(d) = u D(b − a). Newton's steps start from the exponential tail exp(−a d), which
+/// overshoots; D is concave, so the first step lands below the root and the rest climb to it.
+fn far_tail_quantile(a: f64, b: f64, u: f64) -> f64 {
+    let width = b - a;
+    let target = u * tail_mass(a, width);
+    let mut d = -(-u * -(-a * width).exp_m1()).ln_1p() / a;
+    for _ in 0..50 {
+        let slope = (-d * (a + 0.5 * d)).exp();
+        let next = clamp(d - (tail_mass(a, d) - target) / slope, 0.0, width);
+        let done = (next - d).abs() <= 4.0 * f64::EPSILON * next;
+        d = next;
+        if done {
+            break;
+        }
+    }
+    a + d
+}
+
+/// (Q(a) − Q(a + d)) / φ(a) for `a >= FAR_TAIL`, from Q(x) = φ(x) h(x), where h is the
+/// asymptotic series of Mills' ratio (see [`mills_difference`]):
+/// h(a) (1 − e^(−d(a + d/2))) + e^(−d(a + d/2)) (h(a) − h(a + d)), both parts free of
+/// cancellation.
+fn tail_mass(a: f64, d: f64) -> f64 {
+    let decay = -d * (a + 0.5 * d);
+    let h_a = mills_difference(a, f64::INFINITY);
+    -decay.exp_m1() * h_a + decay.exp() * mills_difference(a, d)
+}
+
+/// h(a) − h(a + d), with h(x) = 1/x − 1/x³ + 3/x⁵ − 15/x⁷ + … (terms k = 0..=8, the
+/// omitted rest below 1e-20 relative for x >= 35); `d = ∞` gives h(a). Each term's
+/// difference is a^−n (1 − (a/x)^n) = −a^−n expm1(−n ln(1 + d/a)), precise for small d.
+fn mills_difference(a: f64, d: f64) -> f64 {
+    let ln_ratio = (d / a).ln_1p();
+    let (mut coefficient, mut sum) = (1.0, 0.0);
+    for k in 0..=8 {
+        let n = f64::from(2 * k + 1);
+        sum += coefficient * a.powf(-n) * -(-n * ln_ratio).exp_m1();
+        coefficient *= -n;
+    }
+    sum
 }
 
 /// Mean of the standard normal truncated to `[a, b]`, (φ(a) − φ(b)) / (Φ(b) − Φ(a)).
@@ -752,6 +817,297 @@ mod tests {
             high: 50.0,
         };
         assert!((d.mean() - (2.0 / std::f64::consts::PI).sqrt()).abs() < 1e-12);
+    }
+
+    /// The u at which [`scipy_ppf`] holds the reference quantiles.
+    const U: [f64; 6] = [1e-6, 0.025, 0.3, 0.5, 0.9, 0.999999];
+
+    /// Each distribution the campaign file offers, with a scale and scipy's ppf at [`U`] for
+    /// the same parameters, as printed by scripts/reference-values.py (section "dist.rs").
+    /// Errors count relative to the larger of the value and the scale (the spread), so they
+    /// are absolute near 0. Where scipy's truncnorm.ppf is more than 1e-13 off, the script
+    /// prints mpmath's 50-digit quantile instead (marked `*` there, `// exact` here).
+    fn scipy_ppf() -> Vec<(Dist, f64, [f64; 6])> {
+        let truncated = |mean, std, low, high| Dist::TruncatedNormal {
+            mean,
+            std,
+            low,
+            high,
+        };
+        vec![
+            (
+                Dist::Fixed { value: 0.02 },
+                0.02,
+                [0.02, 0.02, 0.02, 0.02, 0.02, 0.02],
+            ),
+            (
+                Dist::Uniform {
+                    low: 0.5,
+                    high: 1.5,
+                },
+                1.0,
+                [0.500001, 0.525, 0.8, 1.0, 1.4, 1.4999989999999999],
+            ),
+            (
+                Dist::Uniform {
+                    low: 0.0,
+                    high: 120.0,
+                },
+                120.0,
+                [
+                    0.00011999999999999999,
+                    3.0,
+                    36.0,
+                    60.0,
+                    108.0,
+                    119.99987999999999,
+                ],
+            ),
+            (
+                Dist::Normal {
+                    mean: 50.0,
+                    std: 10.0,
+                },
+                10.0,
+                [
+                    2.4657569117710096,
+                    30.400360154599454,
+                    44.755994872919594,
+                    50.0,
+                    62.815515655446006,
+                    97.53424308817088,
+                ],
+            ),
+            (
+                Dist::Normal {
+                    mean: 0.0,
+                    std: 1.0,
+                },
+                1.0,
+                [
+                    -4.753424308822899,
+                    -1.9599639845400545,
+                    -0.5244005127080409,
+                    0.0,
+                    1.2815515655446004,
+                    4.753424308817087,
+                ],
+            ),
+            (
+                Dist::Normal {
+                    mean: -0.002,
+                    std: 0.0005,
+                },
+                0.0005,
+                [
+                    -0.004376712154411449,
+                    -0.002979981992270027,
+                    -0.0022622002563540203,
+                    -0.002,
+                    -0.0013592242172276998,
+                    0.00037671215440854364,
+                ],
+            ),
+            (
+                truncated(0.1, 0.05, 0.02, 0.2),
+                0.05,
+                [
+                    0.020000415812070835,
+                    0.02901947591743037,
+                    0.07821600073806462,
+                    0.10200892362355028,
+                    0.16001918206375843,
+                    0.1999991457507839,
+                ],
+            ),
+            // The nightly campaign's delay_ms.
+            (
+                truncated(40.0, 30.0, 0.0, 150.0),
+                30.0,
+                [
+                    0.0001662085502081398, // exact; scipy 0.00016620855020477165
+                    3.822975455241739,
+                    29.551283407028983,
+                    43.43234316492333,
+                    80.04060033922629,
+                    149.9434363242853,
+                ],
+            ),
+            // Windows that straddle the mean with one bound far in a tail.
+            (
+                truncated(0.0, 1.0, -5.0, 1.0),
+                1.0,
+                [
+                    -4.729026260010875,
+                    -2.0328488479083946,
+                    -0.6669450259616145,
+                    -0.20017331963207546,
+                    0.6973570077886798,
+                    0.9999965229554176,
+                ],
+            ),
+            (
+                truncated(0.0, 1.0, -1.0, 5.0),
+                1.0,
+                [
+                    -0.9999965229554176,
+                    -0.9165514582929768,
+                    -0.2248227289744947,
+                    0.20017331963207546,
+                    1.3777856909070976,
+                    4.7290262600065205, // exact; scipy 4.729026260015147
+                ],
+            ),
+            // Half-normal, and windows in either tail.
+            (
+                truncated(0.0, 1.0, 0.0, 50.0),
+                1.0,
+                [
+                    1.2533141373158284e-6, // exact; scipy 1.2533141372127224e-06
+                    0.03133798202142648,
+                    0.3853204664075676,
+                    0.6744897501960817,
+                    1.6448536269514729,
+                    4.8916384756929325,
+                ],
+            ),
+            (
+                truncated(0.0, 1.0, 6.0, 7.0),
+                1.0,
+                [
+                    6.000000162167103,
+                    6.004104310690136,
+                    6.0575631913034345,
+                    6.111358215508885,
+                    6.361632044375848,
+                    6.999892176662224,
+                ],
+            ),
+            (
+                truncated(0.0, 1.0, -7.0, -6.0),
+                1.0,
+                [
+                    -6.999892176662227,
+                    -6.565596387454304,
+                    -6.1920825692586865,
+                    -6.111358215508885,
+                    -6.01706172326798,
+                    -6.000000162167103,
+                ],
+            ),
+            (
+                truncated(1.0, 1.0, 31.0, 33.0),
+                1.0,
+                [
+                    31.000000033296438,
+                    31.000842980527217,
+                    31.011873653870605,
+                    31.023070467827313,
+                    31.076570337034944,
+                    31.45654084246196,
+                ],
+            ),
+            // Beyond FAR_TAIL, where the tail mass underflows.
+            (
+                truncated(0.0, 1.0, 40.0, 41.0),
+                1.0,
+                [
+                    40.00000002498442,
+                    40.00063254535309,
+                    40.00891031978352,
+                    40.01731412676465,
+                    40.05748745803603,
+                    40.34369753494174,
+                ],
+            ),
+            (
+                Dist::LogUniform {
+                    low: 100.0,
+                    high: 10000.0,
+                },
+                100.0,
+                [
+                    100.00046051807898,
+                    112.20184543019644,
+                    398.10717055349727,
+                    1000.0000000000007,
+                    6309.573444801938,
+                    9999.953948404182,
+                ],
+            ),
+            (
+                Dist::LogUniform {
+                    low: 0.005,
+                    high: 0.05,
+                },
+                0.005,
+                [
+                    0.005000011512938723,
+                    0.005296268625886445,
+                    0.0099763115748444,
+                    0.015811388300841896,
+                    0.03971641173621408,
+                    0.04999988487087789,
+                ],
+            ),
+            // scipy's rv_discrete sorts the values; these are written in ascending order, the
+            // only order in which taking slices of [0, 1) in the order written is the inverse
+            // CDF. No u above is on a slice boundary, where the conventions differ.
+            (
+                Dist::Choice {
+                    values: vec![0.0, 50.0, 100.0],
+                    weights: Some(vec![1.0, 2.0, 4.0]),
+                },
+                1.0,
+                [0.0, 0.0, 50.0, 100.0, 100.0, 100.0],
+            ),
+            (
+                Dist::Choice {
+                    values: vec![1.0, 2.0, 3.0],
+                    weights: None,
+                },
+                1.0,
+                [1.0, 1.0, 1.0, 2.0, 3.0, 3.0],
+            ),
+        ]
+    }
+
+    /// The largest error of `d.sample` against `expected` at [`U`], relative to the larger of
+    /// the expected value and `scale`, with the u where it occurs.
+    fn ppf_error(d: &Dist, scale: f64, expected: &[f64; 6]) -> (f64, f64) {
+        U.iter()
+            .zip(expected)
+            .map(|(&u, &e)| ((d.sample(u) - e).abs() / e.abs().max(scale), u))
+            .fold(
+                (0.0, f64::NAN),
+                |worst, this| {
+                    if this.0 > worst.0 { this } else { worst }
+                },
+            )
+    }
+
+    #[test]
+    fn inverse_cdfs_match_scipy_ppf() {
+        for (d, scale, expected) in scipy_ppf() {
+            let (error, u) = ppf_error(&d, scale, &expected);
+            assert!(error <= 1e-12, "{d:?}: relative error {error:e} at u = {u}");
+        }
+    }
+
+    #[test]
+    fn a_wrong_scale_fails_the_scipy_comparison() {
+        // The comparison is sharp enough to catch a std off by one part in 1e9, and a
+        // variance read as a std.
+        let right = Dist::Normal {
+            mean: 50.0,
+            std: 10.0,
+        };
+        let (_, scale, expected) = scipy_ppf().into_iter().find(|(d, ..)| *d == right).unwrap();
+        assert!(ppf_error(&right, scale, &expected).0 <= 1e-12);
+        for std in [10.0 * (1.0 + 1e-9), 100.0, 10.0_f64.sqrt()] {
+            let wrong = Dist::Normal { mean: 50.0, std };
+            assert!(ppf_error(&wrong, scale, &expected).0 > 1e-12, "std {std}");
+        }
     }
 
     #[test]
