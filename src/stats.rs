@@ -787,7 +787,7 @@ mod tests {
         let (lo, hi) = clopper_pearson(0, 230, 0.95).unwrap();
         assert_eq!(lo, 0.0);
         assert_rel(hi, 1.0 - 0.025_f64.powf(1.0 / 230.0), 1e-13);
-        // scipy.stats.beta.ppf(0.975, 1, 230)
+        // scipy.stats.beta.isf(0.025, 1, 230) (scripts/reference-values.py)
         assert_rel(hi, 0.015910672747766797, 1e-13);
     }
 
@@ -796,7 +796,7 @@ mod tests {
         let (lo, hi) = clopper_pearson(50, 50, 0.95).unwrap();
         assert_eq!(hi, 1.0);
         assert_rel(lo, 0.025_f64.powf(1.0 / 50.0), 1e-14);
-        // scipy.stats.beta.ppf(0.025, 50, 1)
+        // scipy.stats.beta.ppf(0.025, 50, 1) (scripts/reference-values.py)
         assert_rel(lo, 0.9288782635358024, 1e-14);
     }
 
@@ -827,15 +827,86 @@ mod tests {
         assert_rel(lon, 0.025_f64.powf(1.0 / n as f64), 1e-15);
     }
 
-    // --- Clopper–Pearson: scipy and mpmath references --------------------------------------
+    // --- Clopper–Pearson: scipy references (scripts/reference-values.py) --------------------
 
     #[test]
-    fn two_sided_3_of_1000_matches_scipy() {
-        let (lo, hi) = clopper_pearson(3, 1000, 0.95).unwrap();
-        // scipy.stats.beta.ppf(0.025, 3, 998); mpmath bisection at 50 digits agrees.
-        assert_rel(lo, 0.0006190999316495715, 1e-12);
-        // scipy.stats.beta.ppf(0.975, 4, 997); mpmath bisection at 50 digits agrees.
-        assert_rel(hi, 0.008742023238478303, 1e-12);
+    fn one_sided_bounds_match_scipy() {
+        // (k, n, c, upper, lower): scipy beta.ppf(c, k+1, n-k) (1 at k = n) and
+        // beta.isf(c, k, n-k+1) (0 at k = 0), section "one_sided_bounds_match_scipy"; mpmath's
+        // exact bounds agree with all of them to 3e-15. From one run to k = n, at confidences
+        // from 1e-6 (which must not lose digits to 1 - c) to 0.999999, up to n = 10^6.
+        let cases = [
+            (0, 1, 0.9, 0.9, 0.0),
+            (1, 1, 0.9, 1.0, 0.09999999999999998),
+            (0, 20, 0.95, 0.13910834066826516, 0.0),
+            (20, 20, 0.95, 1.0, 0.8608916593317348),
+            (2, 5, 0.99, 0.8943601564492256, 0.032682112200602895),
+            (7, 20, 0.8, 0.46921520414499973, 0.24541119892706992),
+            (0, 230, 0.9, 0.009961293887814408, 0.0),
+            (1, 388, 0.9, 0.009987794088529059, 0.0002715108550222784),
+            (3, 1000, 0.95, 0.007735244718479458, 0.0008181753982218005),
+            (50, 100, 0.999999, 0.7286203462145889, 0.27137965378541107),
+            (5, 10, 1e-6, 0.042031429192319045, 0.9579685708076809),
+            (3, 1000, 0.1, 0.0017458663256801701, 0.005313485364031083),
+            (
+                1000,
+                100_000,
+                0.95,
+                0.010533200900636332,
+                0.009487997257358383,
+            ),
+            (
+                12,
+                1_000_000,
+                0.9,
+                1.778153423304432e-5,
+                7.829354438393705e-6,
+            ),
+        ];
+        for (k, n, c, upper, lower) in cases {
+            let (u, l) = (
+                clopper_pearson_upper(k, n, c).unwrap(),
+                clopper_pearson_lower(k, n, c).unwrap(),
+            );
+            assert_rel(u, upper, 1e-12);
+            assert_rel(l, lower, 1e-12);
+            // The ends are exact, not merely close.
+            assert_eq!(k == n, u == 1.0, "({k}, {n}, {c})");
+            assert_eq!(k == 0, l == 0.0, "({k}, {n}, {c})");
+        }
+    }
+
+    #[test]
+    fn two_sided_bounds_match_scipy() {
+        // (k, n, c, lower, upper): scipy beta.ppf((1-c)/2, k, n-k+1) and
+        // beta.isf((1-c)/2, k+1, n-k), section "two_sided_matches_scipy". For the upper end of
+        // 3 of 10^7 scipy gives 8.767270541303173e-07, 3e-11 off mpmath's exact bound, which is
+        // what this holds; the rest agree with mpmath to 8e-16.
+        let cases = [
+            (0, 230, 0.95, 0.0, 0.015910672747766797),
+            (50, 50, 0.95, 0.9288782635358024, 1.0),
+            (3, 1000, 0.95, 0.0006190999316495715, 0.008742023238478303),
+            (17, 40, 0.99, 0.2307905498287123, 0.6373783434032138),
+            (
+                3,
+                10_000_000,
+                0.95,
+                6.186721656250596e-8,
+                8.767270541579749e-7,
+            ),
+            (
+                5_000_000,
+                10_000_000,
+                0.95,
+                0.4996900525213711,
+                0.5003099474786289,
+            ),
+        ];
+        for (k, n, c, lower, upper) in cases {
+            let (lo, hi) = clopper_pearson(k, n, c).unwrap();
+            assert_rel(lo, lower, 1e-12);
+            assert_rel(hi, upper, 1e-12);
+        }
     }
 
     #[test]
@@ -847,37 +918,7 @@ mod tests {
     }
 
     #[test]
-    fn one_sided_bounds_match_scipy() {
-        // (k, n, c, scipy beta.ppf(c, k+1, n-k), scipy beta.ppf(1-c, k, n-k+1))
-        let cases = [
-            (1, 388, 0.9, 0.009987794088529059, 0.0002715108550222784),
-            (3, 1000, 0.95, 0.007735244718479458, 0.0008181753982218005),
-            (7, 20, 0.8, 0.46921520414499973, 0.24541119892706992),
-        ];
-        for (k, n, c, upper, lower) in cases {
-            assert_rel(clopper_pearson_upper(k, n, c).unwrap(), upper, 1e-12);
-            assert_rel(clopper_pearson_lower(k, n, c).unwrap(), lower, 1e-12);
-        }
-        // scipy.stats.beta.ppf(0.9, 1, 230)
-        assert_rel(
-            clopper_pearson_upper(0, 230, 0.9).unwrap(),
-            0.009961293887814408,
-            1e-13,
-        );
-    }
-
-    #[test]
-    fn one_sided_bounds_at_low_confidence_match_scipy() {
-        // (k, n, c, scipy beta.ppf(c, k+1, n-k), scipy beta.isf(c, k, n-k+1)). A small c
-        // must not lose digits to 1 - c.
-        let cases = [
-            (5, 10, 1e-6, 0.042031429192319045, 0.9579685708076809),
-            (3, 1000, 0.1, 0.0017458663256801701, 0.005313485364031083),
-        ];
-        for (k, n, c, upper, lower) in cases {
-            assert_rel(clopper_pearson_upper(k, n, c).unwrap(), upper, 1e-12);
-            assert_rel(clopper_pearson_lower(k, n, c).unwrap(), lower, 1e-12);
-        }
+    fn low_confidence_zero_failures_matches_closed_form() {
         // k = 0: 1 - (1 - c)^(1/n) = -expm1(ln1p(-c) / n).
         let closed = -((-0.01_f64).ln_1p() / 50.0).exp_m1();
         assert_rel(clopper_pearson_upper(0, 50, 0.01).unwrap(), closed, 1e-13);
@@ -887,24 +928,6 @@ mod tests {
     fn one_of_388_solves_the_defining_equation() {
         let u = clopper_pearson_upper(1, 388, 0.9).unwrap();
         assert!((direct_binomial_cdf(1, 388, u) - 0.1).abs() < 1e-13);
-    }
-
-    #[test]
-    fn two_sided_matches_references_for_large_n_and_other_cases() {
-        // 3 of 10^7: mpmath bisection at 40 digits on the directly summed CDF
-        // (ref/check_mp.py). scipy beta.ppf(0.975, 4, 9999997) = 8.767270541303173e-07 is off
-        // by 3e-11 relative; its lower end 6.186721656250596e-08 agrees.
-        let (lo, hi) = clopper_pearson(3, 10_000_000, 0.95).unwrap();
-        assert_rel(lo, 6.186_721_656_250_59e-8, 1e-13);
-        assert_rel(hi, 8.767_270_541_579_751e-7, 1e-13);
-        // scipy beta.ppf(0.025, 5e6, 5e6 + 1) and beta.ppf(0.975, 5e6 + 1, 5e6).
-        let (lo, hi) = clopper_pearson(5_000_000, 10_000_000, 0.95).unwrap();
-        assert_rel(lo, 0.4996900525213711, 1e-12);
-        assert_rel(hi, 0.5003099474786289, 1e-12);
-        // scipy beta.ppf(0.005, 17, 24) and beta.ppf(0.995, 18, 23).
-        let (lo, hi) = clopper_pearson(17, 40, 0.99).unwrap();
-        assert_rel(lo, 0.2307905498287123, 1e-12);
-        assert_rel(hi, 0.6373783434032138, 1e-12);
     }
 
     // --- runs_needed ------------------------------------------------------------------------
@@ -935,13 +958,26 @@ mod tests {
     }
 
     #[test]
-    fn runs_needed_matches_mpmath_search() {
-        // Exact search with mpmath's 50-digit betainc (ref/reference.py).
-        assert_eq!(runs_needed(1e-6, 0.9, 0).unwrap(), 2_302_584);
-        assert_eq!(runs_needed(1e-6, 0.95, 3).unwrap(), 7_753_655);
-        assert_eq!(runs_needed(0.001, 0.99, 10).unwrap(), 20_140);
+    fn runs_needed_matches_scipy_search() {
+        // (max_rate, c, allowed failures, n): the smallest n with binom.cdf(f, n, max_rate)
+        // < 1 - c, by scipy, section "runs_needed_matches_scipy". The script checks the answer
+        // on mpmath's exact CDF at n - 1 and n, which is at least 6e-8 relative from 1 - c
+        // on either side, far beyond rounding.
+        let cases = [
+            (0.01, 0.9, 0, 230),
+            (0.01, 0.9, 1, 388),
+            (0.05, 0.95, 0, 59),
+            (0.1, 0.5, 0, 7),
+            (0.5, 0.999999, 0, 20),
+            (0.3, 0.9, 5, 29),
+            (0.001, 0.99, 10, 20_140),
+            (1e-6, 0.9, 0, 2_302_584),
+            (1e-6, 0.95, 3, 7_753_655),
+        ];
+        for (rate, c, f, n) in cases {
+            assert_eq!(runs_needed(rate, c, f).unwrap(), n, "({rate}, {c}, {f})");
+        }
     }
-
     #[test]
     fn runs_needed_rejects_bad_input() {
         assert_eq!(
@@ -1000,21 +1036,28 @@ mod tests {
 
     #[test]
     fn mcnemar_matches_scipy_binomtest() {
-        // (b, c, scipy binomtest(c, b+c, 0.5).pvalue,
-        //  scipy binomtest(c, b+c, 0.5, alternative='greater').pvalue)
+        // (b, c, binomtest(c, b+c, 0.5).pvalue, binomtest(c, b+c, 0.5,
+        // alternative='greater').pvalue), section "mcnemar_matches_scipy_binomtest": no
+        // discordant pair on one side, ties, a p-value near the smallest normal f64, and
+        // 10^7 pairs. At 10^7 scipy is 4.3e-13 off mpmath's exact sum, which this holds; the
+        // rest agree with it to 8e-15.
         let cases = [
+            (0, 1, 1.0, 0.5),
+            (1, 0, 1.0, 1.0),
+            (1, 1, 1.0, 0.75),
+            (3, 0, 0.25, 1.0),
+            (0, 7, 0.015625, 0.0078125),
             (10, 2, 0.03857421875, 0.996826171875),
             (2, 10, 0.03857421875, 0.019287109375),
             (5, 5, 1.0, 0.623046875),
-            (0, 7, 0.015625, 0.0078125),
+            (40, 80, 0.00033040001839131815, 0.00016520000919565908),
+            (0, 1000, 1.8665272370064378e-301, 9.332636185032189e-302),
             (1000, 1100, 0.03072070786424249, 0.015360353932121245),
-            (3, 0, 0.25, 1.0),
-            // mpmath 40-digit sum (ref/check_mp.py); scipy agrees to 4e-13.
             (
                 5_000_000,
                 5_005_000,
                 0.11400898316404008,
-                0.057_004_491_582_020_04,
+                0.05700449158202004,
             ),
         ];
         for (b, c, two_sided, greater) in cases {
@@ -1028,21 +1071,28 @@ mod tests {
     }
 
     #[test]
-    fn fisher_matches_scipy_and_exact_sums() {
-        // (k1, n1, k2, n2, p). p is scipy fisher_exact([[k2, n2-k2], [k1, n1-k1]],
-        // alternative='greater').pvalue, and the exact rational sum of the hypergeometric tail
-        // (ref/check_mp.py) agrees to 1e-15 except where noted.
+    fn fisher_matches_scipy() {
+        // (k1, n1, k2, n2, p): scipy fisher_exact([[k2, n2-k2], [k1, n1-k1]],
+        // alternative='greater').pvalue, the alternative that group 2 (the first row) fails
+        // more often, section "fisher_matches_scipy". The script checks that scipy gives the
+        // same p for the rows swapped and alternative='less', and compares each with the
+        // exact rational tail sum: they agree to 2e-16, except the last two, where scipy is
+        // off by 1.7e-11 (9.355054894495349e-4) and 7.7e-10 (1.651865651658771e-4) and this
+        // holds the exact sums.
         let cases = [
-            (1, 20, 6, 20, 0.04573804573804574),
+            (0, 10, 0, 10, 1.0),
+            (0, 1, 1, 1, 0.5),
+            (0, 10, 10, 10, 5.412544112234515e-6),
+            (10, 10, 0, 10, 1.0),
+            (5, 5, 5, 5, 1.0),
             (0, 10, 3, 10, 0.10526315789473684),
-            (5, 50, 5, 50, 0.6296667731127676),
             (3, 10, 0, 10, 1.0),
+            (1, 20, 6, 20, 0.04573804573804574),
+            (5, 50, 5, 50, 0.6296667731127676),
             (2, 7, 9, 12, 0.06739699928554417),
-            (0, 0, 2, 5, 1.0),
-            // Exact rational sum; scipy gives 9.355054894495349e-4 (off by 1.7e-11).
-            (100, 100_000, 150, 100_000, 9.355_054_894_340_344e-4),
-            // mpmath 40-digit sum; scipy gives 1.651865651658771e-4 (off by 7.7e-10).
-            (40, 5_000_000, 80, 5_000_000, 1.6518656503917292e-4),
+            (0, 3, 2, 5, 0.35714285714285715),
+            (100, 100_000, 150, 100_000, 0.0009355054894340344),
+            (40, 5_000_000, 80, 5_000_000, 0.00016518656503917292),
         ];
         for (k1, n1, k2, n2, expected) in cases {
             assert_rel(
@@ -1051,6 +1101,8 @@ mod tests {
                 1e-12,
             );
         }
+        // An empty group: scipy's table has a zero row, and p = 1.
+        assert_eq!(fisher_exact_greater(0, 0, 2, 5).unwrap(), 1.0);
         assert_eq!(fisher_exact_greater(0, 0, 0, 0).unwrap(), 1.0);
         assert_eq!(fisher_exact_greater(0, 5, 0, 0).unwrap(), 1.0);
     }
@@ -1059,16 +1111,16 @@ mod tests {
 
     #[test]
     fn binomial_tails_match_mpmath() {
-        // (k, n, p, P(X <= k), P(X > k), ln P(X = k)), all from mpmath at 40 digits
-        // (ref/check_mp.py, ref/check_mp2.py). scipy's binom.logpmf is off by up to 2e-8 at
-        // n = 10^7 (ln-gamma cancellation); its binom.cdf and binom.sf agree to 5e-13.
+        // (k, n, p, P(X <= k), P(X > k), ln P(X = k)), all from mpmath at 50 digits, section
+        // "binomial_tails_match_mpmath". scipy's binom.logpmf is off by up to 2e-8 at n = 10^7
+        // (ln-gamma cancellation); its binom.cdf and binom.sf agree to 5e-13.
         let cases = [
             (
                 3,
                 1000,
                 0.005,
-                0.264_322_403_459_136_3,
-                0.735_677_596_540_863_6,
+                0.2643224034591363,
+                0.7356775965408636,
                 -1.9639524330036597,
             ),
             (
@@ -1077,7 +1129,7 @@ mod tests {
                 0.5,
                 0.2636479281033219,
                 0.7363520718966781,
-                -8.484_839_184_457_222,
+                -8.484839184457222,
             ),
             (
                 5_002_000,
@@ -1085,39 +1137,39 @@ mod tests {
                 0.5,
                 0.8971050702585479,
                 0.1028949297414521,
-                -9.084839144457221,
+                -9.08483914445722,
             ),
             (
                 10,
                 10_000_000,
                 1e-7,
-                0.999_999_989_952_279_2,
+                0.9999999899522792,
                 1.0047720755805242e-8,
-                -16.104416123076894,
+                -16.104416123076895,
             ),
             (
                 0,
                 10_000_000,
                 3e-7,
-                0.049787045963683744,
-                0.950_212_954_036_316_2,
-                -3.000_000_450_000_09,
+                0.049787045963683746,
+                0.9502129540363162,
+                -3.00000045000009,
             ),
             (
                 900,
                 1000,
                 0.99,
-                8.274_776_878_914_571e-65,
+                8.274776878914571e-65,
                 1.0,
-                -147.649_033_433_695_8,
+                -147.6490334336958,
             ),
             (
                 30,
                 1000,
                 0.001,
                 1.0,
-                2.9734382463888915e-35,
-                -76.068_063_385_815_88,
+                2.9734382463888916e-35,
+                -76.06806338581588,
             ),
         ];
         for (k, n, p, cdf, sf, logpmf) in cases {
@@ -1137,7 +1189,8 @@ mod tests {
     #[test]
     fn quantile_matches_numpy_type_7() {
         let x = [3.0, 1.0, 4.0, 1.0, 5.0, 9.0, 2.0, 6.0];
-        // numpy.quantile(x, q) (default method='linear')
+        // numpy.quantile(x, q) (method='linear', the default), section "quantile_matches_numpy"
+        // of scripts/reference-values.py, as are the values below.
         let expected = [
             (0.0, 1.0),
             (0.1, 1.0),
@@ -1156,12 +1209,34 @@ mod tests {
         for ((_, v), got) in expected.iter().zip(all) {
             assert_rel(got.unwrap(), *v, 1e-14);
         }
+        // 1000 values (exact in binary) in a scrambled order, with the extreme quantiles.
+        let big: Vec<f64> = (0..1000)
+            .map(|i| f64::from((i * 7919) % 1009) / 8.0 - 50.0)
+            .collect();
+        for (q, v) in [
+            (0.0, -50.0),
+            (0.001, -49.875125),
+            (0.025, -46.878125),
+            (0.3, -12.162500000000001),
+            (0.5, 13.1875),
+            (0.9, 63.3875),
+            (0.975, 72.878125),
+            (0.999, 75.875125),
+            (1.0, 76.0),
+        ] {
+            assert_rel(quantile(&big, q).unwrap(), v, 1e-14);
+        }
+        // One and two values.
+        assert_eq!(quantile(&[4.0], 0.3), Some(4.0));
+        for (q, v) in [(0.25, 1.25), (0.5, 1.5), (0.999, 1.999)] {
+            assert_rel(quantile(&[2.0, 1.0], q).unwrap(), v, 1e-14);
+        }
     }
 
     #[test]
     fn quantile_ignores_nan_like_numpy_nanquantile() {
         let y = [2.5, f64::NAN, -1.0, 7.25, f64::NAN, 0.5];
-        // numpy.nanquantile(y, q)
+        // numpy.nanquantile(y, q) (scripts/reference-values.py)
         for (q, v) in [
             (0.0, -1.0),
             (0.3, 0.34999999999999987),
@@ -1367,6 +1442,44 @@ mod quantile_bound_tests {
         );
         let point = quantile(&values, q).unwrap();
         assert!(lower <= point && point <= upper);
+    }
+
+    #[test]
+    fn quantile_bounds_pick_the_binomial_order_statistic() {
+        // (n, q, c, k, j): the 1-based order statistics X_(k) and X_(j) that bound the
+        // q-quantile from below and above at confidence c, from scipy: k the largest with
+        // binom.sf(k-1, n, q) >= c, j the smallest with binom.cdf(j-1, n, q) >= c (None when
+        // none is), section "quantile_bounds_pick_the_binomial_order_statistic" of
+        // scripts/reference-values.py. Every deciding probability is at least 5e-4 relative
+        // from c, so rounding cannot flip a choice.
+        let cases = [
+            (1, 0.5, 0.4, Some(1), Some(1)),
+            (10, 0.5, 0.9, Some(3), Some(8)),
+            (44, 0.05, 0.9, None, Some(5)),
+            (45, 0.05, 0.9, Some(1), Some(5)),
+            (44, 0.99, 0.9, Some(43), None),
+            (200, 0.1, 0.9, Some(15), Some(27)),
+            (1000, 0.5, 0.95, Some(474), Some(527)),
+            (1000, 0.99, 0.95, Some(985), Some(996)),
+            (1000, 0.0, 0.95, None, Some(1)),
+            (1000, 1.0, 0.95, Some(1000), None),
+            (100_000, 0.999, 0.95, Some(99_883), Some(99_917)),
+        ];
+        for (n, q, c, k, j) in cases {
+            // The values n, n - 1, ..., 1: X_(i) = i, and the input is not sorted.
+            let values: Vec<f64> = (1..=n).rev().map(f64::from).collect();
+            let order = |bound: Option<f64>| bound.map(|x| x as u32);
+            assert_eq!(
+                order(quantile_lower_bound(&values, q, c)),
+                k,
+                "lower ({n}, {q}, {c})"
+            );
+            assert_eq!(
+                order(quantile_upper_bound(&values, q, c)),
+                j,
+                "upper ({n}, {q}, {c})"
+            );
+        }
     }
 
     #[test]
