@@ -459,6 +459,122 @@ mod tests {
         }
     }
 
+    /// The first 16 binary digits of dimension `d` of each point, exact for Sobol's f32s.
+    fn digits(points: &[Vec<f64>], d: usize) -> Vec<u32> {
+        points.iter().map(|p| (p[d] * 65536.0) as u32).collect()
+    }
+
+    /// Whether the `2^m` points of `x`, `y` (16-digit coordinates) form a (t, m, 2)-net in
+    /// base 2: every box `[i/2^a, (i+1)/2^a) × [j/2^b, (j+1)/2^b)` with `a + b = m - t` holds
+    /// exactly `2^t` of them.
+    fn is_net(x: &[u32], y: &[u32], m: u32, t: u32) -> bool {
+        assert_eq!(x.len(), 1 << m);
+        let k = m - t;
+        (0..=k).all(|a| {
+            let b = k - a;
+            let mut count = vec![0_u32; 1 << k];
+            for (&xi, &yi) in x.iter().zip(y) {
+                // A shift by 16 (a or b = 0) is out of range for u32, so widen first.
+                let (i, j) = (u64::from(xi) >> (16 - a), u64::from(yi) >> (16 - b));
+                count[((i << b) | j) as usize] += 1;
+            }
+            count.iter().all(|&c| c == 1 << t)
+        })
+    }
+
+    /// The smallest t for which the first `2^m` points are a (t, m, 2)-net in dimensions
+    /// `d1`, `d2`.
+    fn net_t(points: &[Vec<f64>], d1: usize, d2: usize, m: u32) -> u32 {
+        let prefix = &points[..1 << m];
+        let (x, y) = (digits(prefix, d1), digits(prefix, d2));
+        (0..=m).find(|&t| is_net(&x, &y, m, t)).unwrap()
+    }
+
+    #[test]
+    fn sobol_first_two_dimensions_are_stratified_in_every_elementary_box() {
+        // Dimensions 0 and 1 of Sobol's sequence are a (0, 2)-sequence: for every power of two
+        // n = 2^m up to the 65536 supported, each of the 2^a × 2^b boxes of area 1/n (a + b =
+        // m) holds exactly one of the first n points. Owen scrambling maps such boxes onto
+        // such boxes, and the seed's shuffle of the index only permutes the index digits
+        // below 2^m among themselves, so every seed keeps this.
+        for seed in [0, 1, 20261214, 0x1234_5678_9abc] {
+            let s = Sampler::new(SamplerKind::Sobol, seed, 1 << 16, 2).unwrap();
+            let pts = all_points(&s);
+            for m in 0..=16 {
+                assert_eq!(net_t(&pts, 0, 1, m), 0, "seed {seed}, n = 2^{m}");
+            }
+        }
+    }
+
+    #[test]
+    fn sobol_pairs_keep_the_t_of_unscrambled_sobol() {
+        // No other pair of dimensions is a (0, 2)-sequence (no pair among the first 32 is a
+        // (0, m, 2)-net for every m <= 16): a pair's first 2^m points are a (t, m, 2)-net,
+        // every box of area 2^(t - m) holding 2^t points, for the t of Joe and Kuo's direction
+        // numbers. Scrambling and the seed's shuffle keep that t exactly, so each pair must
+        // show the t of scipy's unscrambled Sobol sequence, for m = 0..=16
+        // (scripts/reference-values.py, section "sobol_pairs_keep_the_t_of_unscrambled_sobol").
+        let expected: [((usize, usize), [u32; 17]); 8] = [
+            ((0, 1), [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]),
+            ((0, 2), [0, 0, 0, 1, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]),
+            ((1, 2), [0, 0, 1, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]),
+            ((0, 3), [0, 0, 0, 1, 2, 0, 1, 2, 1, 1, 2, 2, 1, 2, 2, 1, 2]),
+            ((1, 3), [0, 0, 1, 0, 1, 2, 0, 1, 2, 1, 1, 2, 2, 1, 2, 2, 1]),
+            ((2, 3), [0, 0, 1, 2, 0, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 1, 2]),
+            ((3, 7), [0, 0, 0, 0, 1, 1, 1, 2, 3, 3, 2, 2, 2, 3, 4, 3, 2]),
+            ((6, 7), [0, 0, 0, 1, 2, 3, 1, 1, 2, 0, 1, 2, 3, 4, 1, 2, 2]),
+        ];
+        for seed in [3, 20261214] {
+            let s = Sampler::new(SamplerKind::Sobol, seed, 1 << 16, 8).unwrap();
+            let pts = all_points(&s);
+            for ((d1, d2), ts) in expected {
+                let got: Vec<u32> = (0..=16).map(|m| net_t(&pts, d1, d2, m)).collect();
+                assert_eq!(got, ts, "seed {seed}, dimensions ({d1}, {d2})");
+            }
+        }
+    }
+
+    /// Pearson's correlation of dimensions `i` and `j` over the points.
+    fn correlation(points: &[Vec<f64>], i: usize, j: usize) -> f64 {
+        let n = points.len() as f64;
+        let mean = |d: usize| points.iter().map(|p| p[d]).sum::<f64>() / n;
+        let (mi, mj) = (mean(i), mean(j));
+        let (mut sij, mut sii, mut sjj) = (0.0, 0.0, 0.0);
+        for p in points {
+            let (x, y) = (p[i] - mi, p[j] - mj);
+            sij += x * y;
+            sii += x * x;
+            sjj += y * y;
+        }
+        sij / (sii * sjj).sqrt()
+    }
+
+    #[test]
+    fn lhs_is_stratified_and_uncorrelated_in_every_dimension() {
+        // Independent permutations make the correlation r of two dimensions' strata have mean
+        // 0 and variance exactly 1/(n - 1) (Pearson's r under random permutation); the jitter
+        // within strata changes that by O(1/n²). So |r| < 4/√n is a 4σ bound: about 6e-5 to
+        // exceed for one pair, 0.3 % for any of the 45 pairs of 10 dimensions, and the fixed
+        // seeds make the test deterministic. A permutation shared between dimensions (r = 1) or
+        // reversed in another (r = -1) fails by far.
+        const N: usize = 1000;
+        let bound = 4.0 / (N as f64).sqrt();
+        for seed in [0, 1, 20261214] {
+            let s = Sampler::new(SamplerKind::Lhs, seed, N, 10).unwrap();
+            let pts = all_points(&s);
+            assert_stratified(&pts, 10);
+            for i in 0..10 {
+                for j in 0..i {
+                    let r = correlation(&pts, i, j);
+                    assert!(r.abs() < bound, "seed {seed}: r({i}, {j}) = {r}");
+                }
+            }
+        }
+        // Stratified in every one of many dimensions, beyond Sobol's 256.
+        let s = Sampler::new(SamplerKind::Lhs, 7, N, 300).unwrap();
+        assert_stratified(&all_points(&s), 300);
+    }
+
     #[test]
     fn sobol_limits_are_errors() {
         assert!(Sampler::new(SamplerKind::Sobol, 0, 65536, 256).is_ok());
