@@ -4,7 +4,7 @@ src/campaign/sampler.rs.
 
 The tests hold these numbers as constants; this script prints them again, every float as its
 repr (which reads back to the same f64), so anyone can regenerate and compare them (it takes
-a few minutes, most of them in the 50-digit sums at n = 10^7):
+about a minute, most of it in the 50-digit sums at n = 10^7):
 
     python3 -m venv /tmp/scipy-venv
     /tmp/scipy-venv/bin/pip install -r scripts/reference-requirements.txt
@@ -121,7 +121,7 @@ def mp_log_uniform_ppf(low, high, u):
 
 
 def dists():
-    section("dist.rs: Dist::sample(u) against scipy ppf(u), u = " + repr(U))
+    section("dist.rs inverse_cdfs_match_scipy_ppf: Dist::sample(u) against scipy ppf(u), u = " + repr(U))
     # (label, scipy's distribution, the exact quantile or None where scipy's is exact).
     plain = [
         ("fixed 0.02: rv_discrete(values=([0.02], [1]))", stats.rv_discrete(values=([0.02], [1.0])), None),
@@ -307,7 +307,7 @@ def one_sided_bounds():
 
 def two_sided_bounds():
     section(
-        "stats.rs two_sided_matches_scipy: (k, n, c), lower = beta.ppf((1-c)/2, k, n-k+1), "
+        "stats.rs two_sided_bounds_match_scipy: (k, n, c), lower = beta.ppf((1-c)/2, k, n-k+1), "
         "upper = beta.isf((1-c)/2, k+1, n-k)"
     )
     cases = [
@@ -436,7 +436,7 @@ def binomial_tails():
 
 def runs_needed():
     section(
-        "stats.rs runs_needed_matches_scipy: (max_rate, c, f), the smallest n with "
+        "stats.rs runs_needed_matches_scipy_search: (max_rate, c, f), the smallest n with "
         "binom.cdf(f, n, max_rate) < 1 - c; the margins are exact P(X <= f) at n - 1 and n, "
         "relative to 1 - c"
     )
@@ -513,7 +513,7 @@ def order_statistics():
 
 
 def quantiles():
-    section("stats.rs quantile_matches_numpy: numpy.quantile(x, q) (method='linear', type 7)")
+    section("stats.rs quantile_matches_numpy_type_7 and quantile_ignores_nan_like_numpy_nanquantile: numpy.quantile(x, q) (method='linear', type 7)")
     x = [3.0, 1.0, 4.0, 1.0, 5.0, 9.0, 2.0, 6.0]
     qs = [0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99, 1.0]
     show(f"x = {x!r}, q = {qs!r}", [np.quantile(x, q, method="linear") for q in qs])

@@ -879,7 +879,7 @@ mod tests {
     #[test]
     fn two_sided_bounds_match_scipy() {
         // (k, n, c, lower, upper): scipy beta.ppf((1-c)/2, k, n-k+1) and
-        // beta.isf((1-c)/2, k+1, n-k), section "two_sided_matches_scipy". For the upper end of
+        // beta.isf((1-c)/2, k+1, n-k), section "two_sided_bounds_match_scipy". For the upper end of
         // 3 of 10^7 scipy gives 8.767270541303173e-07, 3e-11 off mpmath's exact bound, which is
         // what this holds; the rest agree with mpmath to 8e-16.
         let cases = [
@@ -960,8 +960,8 @@ mod tests {
     #[test]
     fn runs_needed_matches_scipy_search() {
         // (max_rate, c, allowed failures, n): the smallest n with binom.cdf(f, n, max_rate)
-        // < 1 - c, by scipy, section "runs_needed_matches_scipy". The script checks the answer
-        // on mpmath's exact CDF at n - 1 and n, which is at least 6e-8 relative from 1 - c
+        // < 1 - c, by scipy, section "runs_needed_matches_scipy_search". The script checks the answer
+        // on mpmath's exact CDF at n - 1 and n, which is at least 5e-8 relative from 1 - c
         // on either side, far beyond rounding.
         let cases = [
             (0.01, 0.9, 0, 230),
@@ -1189,8 +1189,9 @@ mod tests {
     #[test]
     fn quantile_matches_numpy_type_7() {
         let x = [3.0, 1.0, 4.0, 1.0, 5.0, 9.0, 2.0, 6.0];
-        // numpy.quantile(x, q) (method='linear', the default), section "quantile_matches_numpy"
-        // of scripts/reference-values.py, as are the values below.
+        // numpy.quantile(x, q) (method='linear', the default), section
+        // "quantile_matches_numpy_type_7" of scripts/reference-values.py, as are the values
+        // below.
         let expected = [
             (0.0, 1.0),
             (0.1, 1.0),

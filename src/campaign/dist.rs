@@ -823,10 +823,11 @@ mod tests {
     const U: [f64; 6] = [1e-6, 0.025, 0.3, 0.5, 0.9, 0.999999];
 
     /// Each distribution the campaign file offers, with a scale and scipy's ppf at [`U`] for
-    /// the same parameters, as printed by scripts/reference-values.py (section "dist.rs").
-    /// Errors count relative to the larger of the value and the scale (the spread), so they
-    /// are absolute near 0. Where scipy's truncnorm.ppf is more than 1e-13 off, the script
-    /// prints mpmath's 50-digit quantile instead (marked `*` there, `// exact` here).
+    /// the same parameters, as printed by scripts/reference-values.py (section "dist.rs
+    /// inverse_cdfs_match_scipy_ppf"). Errors count relative to the larger of the value and
+    /// the scale (the spread), so they are absolute near 0. Where scipy's truncnorm.ppf is
+    /// more than 1e-13 off, the script prints mpmath's 50-digit quantile instead (marked `*`
+    /// there, `// exact` here).
     fn scipy_ppf() -> Vec<(Dist, f64, [f64; 6])> {
         let truncated = |mean, std, low, high| Dist::TruncatedNormal {
             mean,
