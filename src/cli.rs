@@ -27,13 +27,15 @@ pub enum Command {
     /// sharded (which shards are missing), verifying every part's checksum: exit 0 complete and
     /// intact, 1 incomplete, 2 damaged.
     Status {
-        /// A run directory written by `adaptmc run`.
+        /// A run directory written by `adaptmc run` (or `results/<campaign>/latest`).
+        #[arg(value_parser = run_dir)]
         dir: PathBuf,
     },
     /// Write the summary and comparisons of a run whose shards are all complete (the last
     /// shard to finish does this itself), reading the parts' columns from disk.
     Merge {
         /// A run directory written by `adaptmc run --shard`.
+        #[arg(value_parser = run_dir)]
         dir: PathBuf,
     },
     /// Check a campaign file without running it.
@@ -145,7 +147,8 @@ fn parse_shard(text: &str) -> Result<(u64, u64), String> {
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
-    /// A run directory written by `adaptmc run`.
+    /// A run directory written by `adaptmc run` (or `results/<campaign>/latest`).
+    #[arg(value_parser = run_dir)]
     pub dir: PathBuf,
     /// Scenario index of the row.
     #[arg(long)]
@@ -163,14 +166,15 @@ pub struct ReplayArgs {
 
 #[derive(Debug, Args)]
 pub struct GateArgs {
-    /// A run directory written by `adaptmc run`.
+    /// A run directory written by `adaptmc run` (or `results/<campaign>/latest`).
+    #[arg(value_parser = run_dir)]
     pub dir: PathBuf,
     /// Rules file with [[gate]] tables [default: the run's campaign file's [[gate]] tables].
     #[arg(long, value_name = "FILE")]
     pub rules: Option<PathBuf>,
     /// Baseline run directory for `no_regression_vs` rules: a complete earlier run of the same
     /// campaign file and sample count. Without one, regression rules are SKIP.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", value_parser = run_dir)]
     pub baseline: Option<PathBuf>,
     /// Compare with a baseline of another campaign, campaign file or sample count (a warning
     /// names what differs) instead of refusing it.
@@ -190,6 +194,7 @@ pub struct GateArgs {
 #[derive(Debug, Args)]
 pub struct ShowArgs {
     /// A run directory written by `adaptmc run` (or `results/<campaign>/latest`).
+    #[arg(value_parser = run_dir)]
     pub dir: PathBuf,
     /// Metric the worst scenarios are ranked by (largest first; smallest first for
     /// delay_margin_ms and t_end_s).
@@ -428,6 +433,11 @@ pub enum Reproduce {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// A run directory, with `results/<campaign>/latest` read as the run it names.
+fn run_dir(s: &str) -> Result<PathBuf, String> {
+    crate::run::dir::resolve_latest(std::path::Path::new(s))
 }
 
 fn finite(s: &str) -> Result<f64, String> {

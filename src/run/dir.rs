@@ -199,13 +199,14 @@ fn holder_of(path: &Path) -> String {
     "another process".to_string()
 }
 
-/// Name of the link to the latest complete run of a campaign, beside its runs.
+/// Name of the file naming the latest complete run of a campaign, beside its runs.
 pub const LATEST: &str = "latest";
 
-/// Points `<results>/<campaign>/latest` at the complete run `dir` when `dir` is one of the
-/// campaign's run directories (its parent is named after the campaign, as `run` and
-/// `nightly` make them): a relative symbolic link, replaced atomically (a new link renamed
-/// over the old), so a reader sees the previous run or this one, never neither.
+/// Writes `<results>/<campaign>/latest`, naming the complete run `dir`, when `dir` is one of
+/// the campaign's run directories (its parent is named after the campaign, as `run` and
+/// `nightly` make them). It is a one-line file, replaced atomically, not a symbolic link: Polars
+/// and Python globs follow directory links, so `results/**/runs/*.parquet` would read the
+/// latest run twice. Every command that takes a run directory reads it ([`resolve_latest`]).
 pub fn point_latest(dir: &Path, campaign: &str) -> Result<(), RunError> {
     let (Some(parent), Some(name)) = (dir.parent(), dir.file_name()) else {
         return Ok(());
@@ -213,15 +214,26 @@ pub fn point_latest(dir: &Path, campaign: &str) -> Result<(), RunError> {
     if parent.file_name().is_none_or(|p| p != campaign) || name == LATEST {
         return Ok(());
     }
-    #[cfg(unix)]
-    {
-        let link = parent.join(LATEST);
-        let fresh = parent.join(format!(".{LATEST}.{}.tmp", std::process::id()));
-        let _ = std::fs::remove_file(&fresh);
-        std::os::unix::fs::symlink(name, &fresh).map_err(|e| io_error(Op::Create, &fresh, &e))?;
-        std::fs::rename(&fresh, &link).map_err(|e| io_error(Op::Rename, &link, &e))?;
+    let text = format!("{}\n", name.to_string_lossy());
+    write_atomic(&parent.join(LATEST), text.as_bytes())
+}
+
+/// The run directory `path` names: itself, or for a `latest` file, the run it names (a
+/// directory beside it).
+pub fn resolve_latest(path: &Path) -> Result<PathBuf, String> {
+    if path.file_name().is_none_or(|n| n != LATEST) || !path.is_file() {
+        return Ok(path.to_path_buf());
     }
-    Ok(())
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let name = text.trim();
+    if name.is_empty() || name.contains(['/', '\\']) || name == ".." {
+        return Err(format!(
+            "{} should name a run directory beside it, but holds {text:?}",
+            path.display()
+        ));
+    }
+    Ok(path.with_file_name(name))
 }
 
 /// This machine's host name.

@@ -192,8 +192,13 @@ fn show_prints_what_run_printed_and_latest_names_the_last_complete_run() {
         .split_once("\n\n")
         .expect("a header, then the tables");
     let latest = "results/smoke/latest";
-    let link = std::fs::read_link(root.join(latest)).expect("a link");
-    assert!(link.is_relative(), "{}", link.display());
+    // latest names the run in a file (a directory link would make globs read it twice).
+    let named = |root: &Path| {
+        let text = std::fs::read_to_string(root.join(latest)).expect("a latest file");
+        format!("results/smoke/{}", text.trim())
+    };
+    let run = named(root);
+    assert!(printed.contains(&format!("results: {run}\n")), "{printed}");
 
     let o = adaptmc_in(root, &["show", latest]);
     assert!(o.status.success(), "{}", text(&o.stderr));
@@ -209,7 +214,7 @@ fn show_prints_what_run_printed_and_latest_names_the_last_complete_run() {
         "{shown}"
     );
     assert!(
-        shown.contains(&format!("adaptmc replay {latest} --scenario ")),
+        shown.contains(&format!("adaptmc replay {run} --scenario ")),
         "{shown}"
     );
 
@@ -243,13 +248,13 @@ fn show_prints_what_run_printed_and_latest_names_the_last_complete_run() {
     }
 
     // A second run moves latest.
-    let before = std::fs::read_link(root.join(latest)).unwrap();
+    let before = named(root);
     let o = adaptmc_in(
         root,
         &["run", "campaigns/smoke.toml", "--samples", "4", "--quiet"],
     );
     assert!(o.status.success());
-    let after = std::fs::read_link(root.join(latest)).unwrap();
+    let after = named(root);
     assert_ne!(before, after);
     let o = adaptmc_in(root, &["show", latest, "--json"]);
     let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
