@@ -35,6 +35,15 @@ def close(x, y):
 
 summary = pl.read_parquet(a / "summary.parquet").sort("controller")
 comparisons = pl.read_parquet(a / "comparisons.parquet")
+# Every comparison row names the run it came from, so that a glob over many runs keeps it.
+for run in (a, b):
+    m = json.loads((run / "manifest.json").read_text())
+    rows = pl.read_parquet(run / "comparisons.parquet")
+    named = rows.select("campaign", "run_id", "campaign_sha256").unique().rows()
+    check(
+        named == [(m["campaign"], m["run_id"], m["campaign_sha256"])],
+        f"comparisons.parquet of {run.name} names its campaign, run and campaign file",
+    )
 
 # README, Polars: failure rate and the 90th percentile of the pitch rate per controller.
 runs = pl.read_parquet(a / "runs" / "*.parquet")

@@ -77,6 +77,25 @@ fn a_night_compares_with_the_latest_earlier_like_night() {
     );
     assert!(!err.contains("warning"), "{err}");
 
+    // show on the night prints the summary `run` prints for the same campaign, and the
+    // night's verdicts.
+    let o = adaptmc_in(root, &["run", "campaigns/smoke.toml", "--out", "manual"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let printed = text(&o.stdout);
+    let (_, tables) = printed.split_once("\n\n").unwrap();
+    let o = adaptmc_in(root, &["show", "results/smoke/2026-12-14"]);
+    let shown = text(&o.stdout);
+    assert!(shown.contains(tables.trim_end()), "{tables}\n---\n{shown}");
+    assert!(
+        shown.contains("gate verdicts (")
+            && shown.contains("baseline results/smoke/2026-12-10): PASS"),
+        "{shown}"
+    );
+    assert!(
+        shown.contains("failure reasons\n") && shown.contains("10 worst by ise_theta"),
+        "{shown}"
+    );
+
     // Without a like night, the nearest earlier one, with a warning naming what differs.
     for gone in ["2026-12-10", "2026-12-14"] {
         std::fs::remove_dir_all(root.join("results/smoke").join(gone)).unwrap();
