@@ -232,7 +232,8 @@ pub struct NightlyArgs {
     /// Root of the run directories: each night writes <results>/<campaign>/<date>/.
     #[arg(long, default_value = "results", value_name = "DIR")]
     pub results: PathBuf,
-    /// JUnit XML file [default: <results>/nightly-<date>.xml].
+    /// JUnit XML file [default: <results>/nightly-<date>.xml, or nightly-<date>-2.xml, ... when
+    /// an earlier run that date wrote one].
     #[arg(long, value_name = "FILE")]
     pub junit: Option<PathBuf>,
     /// The night's date, YYYY-MM-DD [default: today, UTC].
@@ -247,8 +248,8 @@ pub struct NightlyArgs {
     /// Only this campaign (its name); repeat for several [default: every nightly campaign].
     #[arg(long, value_name = "NAME")]
     pub only: Vec<String>,
-    /// Scenarios of every campaign tonight, instead of each campaign's own (a quick night;
-    /// its baseline must have flown as many).
+    /// Scenarios of every campaign tonight, instead of each campaign's own (a quick night; its
+    /// baseline is an earlier night that flew as many, or else the latest one, with a warning).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub samples: Option<u64>,
 }
