@@ -28,27 +28,13 @@ pub fn run(args: &NightlyArgs) -> Result<u8> {
         let suite = match entry {
             Ok((campaign, rules)) => {
                 let name = campaign.name.clone();
-                night(args, &date, campaign, rules).unwrap_or_else(|e| {
-                    let message = format!("{e:#}");
-                    println!("nightly {name}: ERROR: {message}");
-                    Suite {
-                        campaign: name.clone(),
-                        name: format!("{name} {date}"),
-                        verdicts: vec![Verdict::error(&name, message)],
-                    }
-                })
+                night(args, &date, campaign, rules).unwrap_or_else(|e| error(&name, &date, &e))
             }
             Err((file, e)) => {
                 let name = file
                     .file_stem()
                     .map_or("campaign".into(), |s| s.to_string_lossy().into_owned());
-                let message = format!("{e:#}");
-                println!("nightly {name}: ERROR: {message}");
-                Suite {
-                    campaign: name.clone(),
-                    name: format!("{name} {date}"),
-                    verdicts: vec![Verdict::error(&name, message)],
-                }
+                error(&name, &date, &e)
             }
         };
         suites.push(suite);
@@ -154,6 +140,17 @@ fn night(
         name: format!("{} {date}", campaign.name),
         verdicts,
     })
+}
+
+/// The night of a campaign that did not load or run: its ERROR line and suite.
+fn error(name: &str, date: &str, e: &anyhow::Error) -> Suite {
+    let message = format!("{e:#}");
+    println!("nightly {name}: ERROR: {message}");
+    Suite {
+        campaign: name.to_string(),
+        name: format!("{name} {date}"),
+        verdicts: vec![Verdict::error(name, message)],
+    }
 }
 
 /// A campaign of the night, or the file that would not load and why.

@@ -104,7 +104,7 @@ pub fn run(args: &ShowArgs) -> Result<u8> {
         manifest.finished_utc.as_deref().unwrap_or("-"),
         manifest.tool,
         manifest.tool_version,
-        &manifest.campaign_sha256[..manifest.campaign_sha256.len().min(12)],
+        crate::run::short(&manifest.campaign_sha256),
     );
     print_summary(&summaries);
     println!();

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use super::manifest::Manifest;
+use super::short;
 use super::status::open_complete;
 
 /// What makes two runs comparable: the campaign, the SHA-256 of its file and its samples.
@@ -48,10 +49,6 @@ impl Identity {
         }
         out
     }
-}
-
-fn short(sha: &str) -> &str {
-    &sha[..sha.len().min(12)]
 }
 
 /// A night chosen as baseline, and what differs from tonight when it is not a like one.

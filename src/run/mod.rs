@@ -506,7 +506,8 @@ fn check_same_run(m: &Manifest, campaign: &Campaign, out: &Path) -> Result<(), R
     )))
 }
 
-fn short(sha: &str) -> &str {
+/// The first 12 hex digits of a SHA-256, as messages show it.
+pub(crate) fn short(sha: &str) -> &str {
     &sha[..sha.len().min(12)]
 }
 
