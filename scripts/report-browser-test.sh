@@ -9,7 +9,8 @@
 #
 # REPORT_HTML=FILE checks that file instead of a report of a fresh smoke run;
 # REPORT_SCREENSHOT=FILE and ADAPTMC_BROWSER_VENV=DIR move the screenshot and the venv;
-# REPORT_MIN_FIGURES=N (default 1) is the fewest figures the report may have.
+# REPORT_MIN_FIGURES=N is the fewest figures the report may have (default: the 11 of the smoke
+# report, or 1 for REPORT_HTML).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(mktemp -d)
@@ -32,8 +33,14 @@ else
   cargo test --release --no-run --quiet
   adaptmc=target/release/adaptmc
   "$adaptmc" run campaigns/smoke.toml --samples 20 --out "$root/run" --quiet
+  # Gated, so that the report shows verdicts too (gate exits 1 when a rule is inconclusive).
+  code=0
+  "$adaptmc" gate "$root/run" > "$root/gate.log" || code=$?
+  [ "$code" -le 1 ] || { cat "$root/gate.log" >&2; echo "adaptmc gate exited $code" >&2; exit 1; }
   "$adaptmc" report "$root/run" --out "$root/report.html"
   report=$root/report.html
+  # Failure rates, the tracking error's distribution, six robustness maps, three worst runs.
+  min_figures=11
 fi
 screenshot=${REPORT_SCREENSHOT:-target/report-screenshot.png}
 mkdir -p "$(dirname "$screenshot")"
@@ -41,7 +48,7 @@ mkdir -p "$(dirname "$screenshot")"
 # Both checks run, so one failing report shows what each of them saw.
 status=0
 "$venv/bin/python" scripts/report_browser.py "$report" --screenshot "$screenshot" \
-  --min-figures "${REPORT_MIN_FIGURES:-1}" || status=1
+  --min-figures "${REPORT_MIN_FIGURES:-${min_figures:-1}}" || status=1
 
 # The plain run: with logging on stderr every console message and uncaught error is an
 # INFO:CONSOLE line (the rest of stderr, D-Bus and GPU warnings, is Chromium's own). `timeout`

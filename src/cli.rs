@@ -1,7 +1,7 @@
 //! Command-line definitions (clap) and nothing else: values are checked here only for their
 //! form (a finite number, a known name); `app` resolves them into settings.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand};
@@ -53,8 +53,9 @@ pub enum Command {
     /// How many runs demonstrate a failure rate below a limit at a confidence.
     Plan(PlanArgs),
     /// Run every campaign marked `nightly = true`, gate each against its rules and its
-    /// baseline (the latest earlier night of the same campaign file and samples), and write
-    /// the night's JUnit file. A campaign that does not load or run is an ERROR and the others
+    /// baseline (the latest earlier night of the same campaign file and samples), write each
+    /// campaign's HTML report beside its results (report.html, linking the baseline night's),
+    /// and write the night's JUnit file. A campaign that does not load or run is an ERROR and the others
     /// still run. Exit code 0 when all pass, 1 when a rule fails or is inconclusive, 2 when a
     /// campaign is an ERROR.
     Nightly(NightlyArgs),
@@ -67,6 +68,15 @@ pub enum Command {
     Margin(MarginArgs),
     /// Reproduce a result of the paper.
     Reproduce(ReproduceArgs),
+    /// Draw the paper's Figures 1 to 9 from adaptmc's own flights at td = 50 ms: the pitch-rate
+    /// responses of its six controllers and the adaptive gain Γ(t) of the two covariance
+    /// updates and the normalization, each as PNG and SVG.
+    Figures(FiguresArgs),
+    /// Write one self-contained HTML report of a run (inline SVG, nothing fetched): failure
+    /// rates with their confidence intervals, CDFs of tracking error and delay margin, a
+    /// robustness map per controller, paired comparisons, gate verdicts, the worst scenarios
+    /// with their traces and replay commands, the campaign file and provenance.
+    Report(ReportArgs),
     /// Time the simulator: run-steps per second of the batched kernel on all threads and on
     /// one, and of the scalar reference, on one controller at one delay (40 s at 1 ms, RK4,
     /// every metric of the runs table).
@@ -131,6 +141,14 @@ pub struct RunArgs {
     pub shard: Option<(u64, u64)>,
 }
 
+/// A file name ending in .png or .svg.
+fn plot_file(text: &str) -> Result<PathBuf, String> {
+    match Path::new(text).extension().and_then(|e| e.to_str()) {
+        Some("png" | "svg") => Ok(PathBuf::from(text)),
+        _ => Err(format!("{text:?}: give a plot file ending in .png or .svg")),
+    }
+}
+
 /// `K/N` with 0 <= K < N.
 fn parse_shard(text: &str) -> Result<(u64, u64), String> {
     let bad = || format!("{text:?}: give the shard as K/N with 0 <= K < N, like 0/4");
@@ -159,6 +177,10 @@ pub struct ReplayArgs {
     /// Write the run's time history to FILE: .csv or .parquet.
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,
+    /// Draw the run to FILE (.png or .svg): q, θ against θm, u and Γ, with the uncertainty's
+    /// onset and changes, gain resets and the verdict's window marked.
+    #[arg(long, value_name = "FILE", value_parser = plot_file)]
+    pub plot: Option<PathBuf>,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -189,6 +211,37 @@ pub struct GateArgs {
     /// Write JUnit XML to FILE as well.
     #[arg(long, value_name = "FILE")]
     pub junit: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct FiguresArgs {
+    /// Directory the figures are written to (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "figures")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// A run directory written by `adaptmc run` (or `results/<campaign>/latest`).
+    #[arg(value_parser = run_dir)]
+    pub dir: PathBuf,
+    /// The HTML file [default: <DIR>/report.html].
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// The two scenario parameters of the robustness map, as X,Y: runs-table columns such as
+    /// delay_ms, theta_star_scale, step_rad [default: delay_ms,theta_star_scale].
+    #[arg(long, value_name = "X,Y")]
+    pub map: Option<String>,
+    /// Metric the worst scenarios are ranked by (largest first; smallest first for
+    /// delay_margin_ms and t_end_s).
+    #[arg(long, default_value = "ise_theta")]
+    pub worst_by: String,
+    /// How many worst scenarios to show with their traces.
+    #[arg(long, default_value_t = 3)]
+    pub worst: usize,
+    /// The previous night's report, linked from this one (a path relative to the report).
+    #[arg(long, value_name = "HREF")]
+    pub previous: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -386,6 +439,10 @@ pub struct SimulateArgs {
     /// Write the time history (t, x, xm, r, u, Θ, Γ) to FILE: .csv or .parquet.
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,
+    /// Draw the run to FILE (.png or .svg): q, θ against θm, u and Γ, with the uncertainty's
+    /// onset and changes, gain resets and the verdict's window marked.
+    #[arg(long, value_name = "FILE", value_parser = plot_file)]
+    pub plot: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

@@ -13,6 +13,8 @@ pub mod law;
 pub mod margin;
 pub mod metrics;
 pub mod model;
+pub mod plot;
+pub mod report;
 pub mod reproduce;
 pub mod run;
 pub mod sim;

@@ -1,4 +1,5 @@
-//! Wording shared by messages: a count with its noun, singular for one.
+//! Wording and markup shared by messages and documents: a count with its noun, singular for
+//! one; text escaped for XML and HTML.
 
 /// `n` and `noun`, plural unless `n` is 1: "1 run", "0 runs", "3 entries".
 ///
@@ -17,6 +18,25 @@ pub fn count(n: usize, noun: &str) -> String {
         _ => format!("{noun}s"),
     };
     format!("{n} {plural}")
+}
+
+/// Text for XML and HTML, attributes and content (control characters, not allowed in XML
+/// 1.0, become spaces).
+pub fn escape(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for ch in s.chars() {
+        match ch {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            // Control characters are not allowed in XML 1.0.
+            c if (c as u32) < 0x20 && !matches!(c, '\n' | '\t' | '\r') => out.push(' '),
+            c => out.push(c),
+        }
+    }
+    out
 }
 
 #[cfg(test)]

@@ -3,10 +3,12 @@
 
 mod bench;
 mod columns;
+mod figures;
 mod gate;
 mod margin;
 mod nightly;
 mod replay;
+mod report;
 mod reproduce;
 mod run;
 mod show;
@@ -41,6 +43,8 @@ pub fn run(cli: Cli) -> Result<u8> {
         Command::Simulate(args) => simulate::run(&args),
         Command::Margin(args) => margin::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
+        Command::Figures(args) => figures::run(&args),
+        Command::Report(args) => report::run(&args),
         Command::Bench(args) => bench::run(&args),
     }
 }

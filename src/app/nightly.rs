@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 
 use super::gate::print_verdicts;
+use super::report::REPORT_FILE;
 use crate::campaign::Campaign;
-use crate::cli::NightlyArgs;
+use crate::cli::{NightlyArgs, ReportArgs};
 use crate::gate::{self, Check, Rule, Status, Suite, Verdict, junit_xml};
 use crate::run::baseline::{self, Identity};
 use crate::run::{self, ProgressMode, RunOptions, open_complete};
@@ -122,6 +123,23 @@ fn night(
     for w in verdicts.iter().filter_map(|v| v.warning.as_ref()) {
         eprintln!("warning: nightly {}: {w}", campaign.name);
     }
+    // The night's report, linking the baseline night's; the verdicts stand without it.
+    let previous = chosen
+        .as_ref()
+        .map(|c| c.dir.join(REPORT_FILE))
+        .filter(|p| p.is_file())
+        .map(|p| relative_to_sibling(&p, &out));
+    let report = ReportArgs {
+        dir: out.clone(),
+        out: None,
+        map: None,
+        worst_by: "ise_theta".into(),
+        worst: 3,
+        previous,
+    };
+    if let Err(e) = super::report::run_quietly(&report) {
+        eprintln!("warning: nightly {}: no report: {e:#}", campaign.name);
+    }
     println!(
         "{}",
         summary_line(
@@ -140,6 +158,16 @@ fn night(
         name: format!("{} {date}", campaign.name),
         verdicts,
     })
+}
+
+/// `path` as a link from a file in `dir`: `../<night>/report.html` for another night of the
+/// same campaign, else the path as it is.
+fn relative_to_sibling(path: &Path, dir: &Path) -> String {
+    let night = path.parent().filter(|p| p.parent() == dir.parent());
+    match night.and_then(Path::file_name) {
+        Some(name) => format!("../{}/{REPORT_FILE}", name.to_string_lossy()),
+        None => path.display().to_string(),
+    }
 }
 
 /// The night of a campaign that did not load or run: its ERROR line and suite.

@@ -4,9 +4,14 @@
 use anyhow::{Context, Result, bail};
 use serde_json::json;
 
+use super::simulate::write_trace;
 use super::{EXIT_OK, metrics_json};
+use std::path::Path;
+
 use crate::campaign::Campaign;
 use crate::cli::ReplayArgs;
+use crate::plot::trace::Events;
+use crate::run::manifest::Manifest;
 use crate::run::{fly_one, open_complete};
 use crate::table::Trace;
 use crate::table::read::same_values;
@@ -15,9 +20,10 @@ use crate::table::runs::{COLUMNS, Row, batch, find_row};
 /// Exit code when the replay differs from the stored row.
 const EXIT_MISMATCH: u8 = 1;
 
-pub fn run(args: &ReplayArgs) -> Result<u8> {
-    let (manifest, parts) = open_complete(&args.dir)?;
-    let source_path = args.dir.join("campaign.toml");
+/// The campaign a run directory flew: its copy of the campaign file, checked against the
+/// manifest, with the run's samples and seed.
+pub(super) fn campaign_of(dir: &Path, manifest: &Manifest) -> Result<Campaign> {
+    let source_path = dir.join("campaign.toml");
     let text = std::fs::read_to_string(&source_path)
         .with_context(|| format!("reading {}", source_path.display()))?;
     let mut campaign = Campaign::from_toml(&source_path.display().to_string(), &text)?;
@@ -29,6 +35,12 @@ pub fn run(args: &ReplayArgs) -> Result<u8> {
     }
     campaign.samples = manifest.samples;
     campaign.seed = manifest.seed;
+    Ok(campaign)
+}
+
+pub fn run(args: &ReplayArgs) -> Result<u8> {
+    let (manifest, parts) = open_complete(&args.dir)?;
+    let campaign = campaign_of(&args.dir, &manifest)?;
     let c = campaign
         .controllers
         .iter()
@@ -55,16 +67,25 @@ pub fn run(args: &ReplayArgs) -> Result<u8> {
     let sampler = campaign.sampler()?;
     let scenario = campaign.scenario(&sampler, index);
     let plant = &campaign.model.plant;
-    let mut trace = args
-        .trace
-        .as_ref()
-        .map(|_| Trace::new(&plant.state_names, plant.p(), plant.m()));
+    let mut trace = (args.trace.is_some() || args.plot.is_some())
+        .then(|| Trace::new(&plant.state_names, plant.p(), plant.m()));
     let result = fly_one(&campaign, &scenario, c, &mut trace);
     let metrics = &result.metrics;
-    if let (Some(path), Some(trace)) = (&args.trace, trace) {
-        trace
-            .write(path)
-            .with_context(|| format!("writing the trace to {}", path.display()))?;
+    if let Some(trace) = &trace {
+        let title = format!(
+            "{}, scenario {index}, {}: {}",
+            campaign.name,
+            args.controller,
+            metrics.outcome.as_str()
+        );
+        let events = Events::of(&campaign.flight(&scenario, c), metrics);
+        write_trace(
+            trace,
+            args.trace.as_deref(),
+            args.plot.as_deref(),
+            &title,
+            &events,
+        )?;
     }
     let row = Row {
         campaign: &campaign.name,

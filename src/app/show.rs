@@ -19,12 +19,12 @@ use crate::summary::{ControllerSummary, METRICS, OUTCOMES, QUANTILES, worst_end}
 use crate::table::read::{column, read_columns};
 
 /// One row of the runs table, as `show` lists it.
-struct Row {
-    scenario: i64,
-    controller: String,
-    outcome: String,
-    failure_reason: Option<String>,
-    value: Option<f64>,
+pub(super) struct Row {
+    pub scenario: i64,
+    pub controller: String,
+    pub outcome: String,
+    pub failure_reason: Option<String>,
+    pub value: Option<f64>,
 }
 
 pub fn run(args: &ShowArgs) -> Result<u8> {
@@ -151,7 +151,7 @@ pub fn run(args: &ShowArgs) -> Result<u8> {
 }
 
 /// The rows of the runs table with the metric `by`.
-fn read_rows(parts: &[std::path::PathBuf], by: &str) -> Result<Vec<Row>> {
+pub(super) fn read_rows(parts: &[std::path::PathBuf], by: &str) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for path in parts {
         read_columns(
@@ -209,7 +209,7 @@ fn failure_reasons(rows: &[Row]) -> Vec<(String, BTreeMap<String, u64>)> {
 }
 
 /// The `n` rows worst by `metric` (NaN worst of all; rows where it does not apply left out).
-fn worst<'r>(rows: &'r [Row], metric: &str, n: usize) -> Vec<&'r Row> {
+pub(super) fn worst<'r>(rows: &'r [Row], metric: &str, n: usize) -> Vec<&'r Row> {
     let mut with: Vec<&Row> = rows.iter().filter(|r| r.value.is_some()).collect();
     let key = |r: &Row| r.value.expect("filtered");
     let high = worst_end(metric) == Worst::High;
@@ -229,7 +229,7 @@ fn worst<'r>(rows: &'r [Row], metric: &str, n: usize) -> Vec<&'r Row> {
 }
 
 /// The last gate's verdicts kept in the run directory, if it was gated.
-fn read_gate(dir: &Path) -> Result<Option<Value>> {
+pub(super) fn read_gate(dir: &Path) -> Result<Option<Value>> {
     let path = dir.join(GATE_FILE);
     match std::fs::read_to_string(&path) {
         Ok(text) => Ok(Some(

@@ -6,6 +6,7 @@ use serde_json::json;
 use super::{EXIT_OK, flight, metrics_json};
 use crate::cli::SimulateArgs;
 use crate::metrics::{RunMetrics, measure};
+use crate::plot::trace::{Events, figure};
 use crate::table::Trace;
 
 /// Default run length (s).
@@ -15,15 +16,23 @@ pub fn run(args: &SimulateArgs) -> Result<u8> {
     let config = args.sim.config(DURATION_S)?;
     let (flight, controller) = flight(&args.controller, &args.plant, args.delay_ms)?;
     let plant = &flight.model.plant;
-    let mut trace = args
-        .trace
-        .as_ref()
-        .map(|_| Trace::new(&plant.state_names, plant.p(), plant.m()));
+    let mut trace = (args.trace.is_some() || args.plot.is_some())
+        .then(|| Trace::new(&plant.state_names, plant.p(), plant.m()));
     let metrics = measure(&flight, &config, &mut trace);
-    if let (Some(path), Some(trace)) = (&args.trace, trace) {
-        trace
-            .write(path)
-            .with_context(|| format!("writing the trace to {}", path.display()))?;
+    if let Some(trace) = &trace {
+        let title = format!(
+            "{} ({controller}), delay {} ms: {}",
+            args.controller.controller,
+            args.delay_ms,
+            metrics.outcome.as_str()
+        );
+        write_trace(
+            trace,
+            args.trace.as_deref(),
+            args.plot.as_deref(),
+            &title,
+            &Events::of(&flight, &metrics),
+        )?;
     }
     if args.json {
         let mut out = serde_json::Map::new();
@@ -144,4 +153,25 @@ fn print_table(
             format!("{:.6e}", m.rho_bound)
         ),
     }
+}
+
+/// Writes a run's time history (`--trace`, CSV or Parquet) and its plot (`--plot`, PNG or SVG).
+pub(super) fn write_trace(
+    trace: &Trace,
+    table: Option<&std::path::Path>,
+    plot: Option<&std::path::Path>,
+    title: &str,
+    events: &Events,
+) -> Result<()> {
+    if let Some(path) = table {
+        trace
+            .write(path)
+            .with_context(|| format!("writing the trace to {}", path.display()))?;
+    }
+    if let Some(path) = plot {
+        figure(trace, title, events)
+            .write(path)
+            .with_context(|| format!("writing the plot to {}", path.display()))?;
+    }
+    Ok(())
 }

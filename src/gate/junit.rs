@@ -10,6 +10,7 @@
 use std::fmt::Write;
 
 use super::{Status, Verdict};
+use crate::text::escape;
 
 /// The verdicts of one campaign run.
 #[derive(Clone, Debug, PartialEq)]
@@ -18,24 +19,6 @@ pub struct Suite {
     /// The suite's name, like `smoke 2026-12-14`.
     pub name: String,
     pub verdicts: Vec<Verdict>,
-}
-
-/// Escapes text for XML attributes and content.
-fn escape(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for ch in s.chars() {
-        match ch {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            // Control characters are not allowed in XML 1.0.
-            c if (c as u32) < 0x20 && !matches!(c, '\n' | '\t' | '\r') => out.push(' '),
-            c => out.push(c),
-        }
-    }
-    out
 }
 
 /// A JUnit document with one test suite per [`Suite`].

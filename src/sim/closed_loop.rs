@@ -408,6 +408,7 @@ impl<'a> Run<'a> {
             dt_needed_s: None,
         };
         let mut epoch = None;
+        let mut reset = false;
         for k in 0..=steps {
             let t = k as f64 * dt;
             flown.t_end_s = t;
@@ -444,6 +445,7 @@ impl<'a> Run<'a> {
                 theta_star: p.dyn_.theta_star.as_slice(),
                 twin_growth: self.twin_growth(),
                 twin_injected: injected,
+                reset,
                 stiffness,
             });
             if k == steps || flown.stop == Stop::Diverged {
@@ -460,9 +462,8 @@ impl<'a> Run<'a> {
             self.primary
                 .step(t, dt, substeps, r0, &mut self.plan, false);
             self.twin.step(t, dt, substeps, r0, &mut self.plan, true);
-            if self.reset(&flight.controller) {
-                flown.resets += 1;
-            }
+            reset = self.reset(&flight.controller);
+            flown.resets += u32::from(reset);
             if self.primary.y.iter().any(|v| !v.is_finite()) {
                 flown.stop = Stop::NonFinite;
                 flown.t_end_s = t + dt;

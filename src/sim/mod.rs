@@ -289,6 +289,8 @@ pub struct Sample<'a> {
     pub twin_growth: f64,
     /// The twin was injected at this sample (t = 0, or a change of the plant).
     pub twin_injected: bool,
+    /// The gain was reset (eq. 40) at the end of the step before this sample.
+    pub reset: bool,
     /// Estimated largest |λ| of the loop's fast modes at this sample (1/s).
     pub stiffness: f64,
 }

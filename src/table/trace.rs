@@ -18,6 +18,8 @@ use crate::sim::{Observer, Sample};
 pub struct Trace {
     names: Vec<String>,
     columns: Vec<Vec<f64>>,
+    /// Times of the samples that follow a gain reset (eq. 40).
+    resets_s: Vec<f64>,
 }
 
 impl Trace {
@@ -45,11 +47,26 @@ impl Trace {
         names.push("twin_growth".into());
         names.push("stiffness_per_s".into());
         let columns = vec![Vec::new(); names.len()];
-        Trace { names, columns }
+        Trace {
+            names,
+            columns,
+            resets_s: Vec::new(),
+        }
     }
 
     pub fn rows(&self) -> usize {
         self.columns[0].len()
+    }
+
+    /// The column of that name (`t_s`, `x_q`, `gamma_01`, …), if the trace has it.
+    pub fn column(&self, name: &str) -> Option<&[f64]> {
+        let i = self.names.iter().position(|n| n == name)?;
+        Some(&self.columns[i])
+    }
+
+    /// Times of the samples that follow a gain reset (eq. 40).
+    pub fn resets_s(&self) -> &[f64] {
+        &self.resets_s
     }
 
     /// Writes the trace to `path`: Parquet for `.parquet`, CSV for `.csv`.
@@ -121,6 +138,9 @@ impl Observer for Trace {
             .chain([s.twin_growth, s.stiffness]);
         for (column, v) in self.columns.iter_mut().zip(values) {
             column.push(v);
+        }
+        if s.reset {
+            self.resets_s.push(s.t);
         }
     }
 }

@@ -8,6 +8,7 @@ mod kernel;
 mod laws;
 mod nights;
 mod oracle;
+mod pictures;
 mod readme;
 mod resume;
 mod rewrite;

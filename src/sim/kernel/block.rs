@@ -758,6 +758,8 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
         log_scale: Lanes::splat(0.0),
     };
     let mut reset_armed = Mask::splat(true);
+    // Lanes whose gain was reset at the end of the last step.
+    let mut reset_fired = Mask::splat(false);
     let mut rngs: Vec<Option<(Vec<f64>, ChaCha8Rng)>> = flights
         .iter()
         .map(|f| {
@@ -846,6 +848,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
             twin_ratio: track.now.max(Lanes::splat(f64::MIN_POSITIVE)) * track.injected_at.recip(),
             twin_log_scale: track.log_scale,
             twin_injected: injected,
+            reset: reset_fired,
             stiffness,
         });
         if k == steps {
@@ -929,6 +932,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
         if let Some((threshold, gamma_c)) = reset {
             let e_norm = reset::error_norm(&primary.y.xm, &primary.y.x);
             let fire = reset::fires(&mut reset_armed, e_norm, threshold).and(active);
+            reset_fired = fire;
             if fire.any() {
                 let gc = Sym::diagonal(gamma_c);
                 for copy in [&mut primary, &mut twin] {

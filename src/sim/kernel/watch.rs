@@ -30,6 +30,8 @@ pub struct Block<'a, const W: usize, const N: usize, const M: usize> {
     pub twin_log_scale: Lanes<W>,
     /// Lanes whose twin was injected at this sample.
     pub twin_injected: Mask<W>,
+    /// Lanes whose gain was reset (eq. 40) at the end of the step before this sample.
+    pub reset: Mask<W>,
     /// Estimated largest |λ| of the loop's fast modes (1/s).
     pub stiffness: Lanes<W>,
 }
@@ -79,6 +81,7 @@ pub fn send_samples<const W: usize, const N: usize, const M: usize>(
             theta_star: &theta_star,
             twin_growth: b.twin_growth(i),
             twin_injected: b.twin_injected.get(i),
+            reset: b.reset.get(i),
             stiffness: b.stiffness.0[i],
         });
     }
