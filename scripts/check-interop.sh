@@ -20,18 +20,31 @@ target/release/adaptmc run campaigns/smoke.toml --samples 40 --seed 7 --out "$ro
 # A run stopped by SIGINT, then by SIGKILL, is readable by DuckDB and Polars as it stands, and
 # --resume completes it.
 partial="$root/partial"
-interrupt() { # SIGNAL RUN-ARGS...: starts a run, sends SIGNAL after 1.5 s, prints its stderr
+listed() { # the number of parts the manifest lists
+  local n
+  n=$(grep -s -c '"file": "runs/' "$partial/manifest.json" || true)
+  echo "${n:-0}"
+}
+interrupt() { # SIGNAL RUN-ARGS...: starts a run, sends SIGNAL once it has recorded one more
+  # part than it started with (however slow the machine), prints its stderr
   local signal=$1
   shift
+  local before
+  before=$(listed)
   target/release/adaptmc run campaigns/smoke.toml --samples 1500 --out "$partial" --quiet "$@" \
     2> "$root/stderr" &
   local pid=$!
-  sleep 1.5
-  kill "-$signal" "$pid"
+  local waited=0
+  while [ "$(listed)" -le "$before" ] && kill -0 "$pid" 2> /dev/null && [ "$waited" -lt 6000 ]; do
+    sleep 0.1
+    waited=$((waited + 1))
+  done
+  kill "-$signal" "$pid" 2> /dev/null || true
   local code=0
   wait "$pid" || code=$?
   cat "$root/stderr" >&2
   [ "$code" -ne 0 ] || { echo "the run finished before the signal; use more samples" >&2; exit 1; }
+  [ "$(listed)" -gt "$before" ] || { echo "no part recorded in 10 minutes" >&2; exit 1; }
 }
 interrupt INT
 kept=$(sed -n 's/^interrupted: \([0-9]*\) of .*/\1/p' "$root/stderr")

@@ -155,6 +155,16 @@ impl Lock {
     /// Takes the lock of `path`, created if missing; refused, naming the holder, when another
     /// process holds it. `what` says what the lock guards, for the message.
     pub fn take(path: &Path, what: &str) -> Result<Lock, RunError> {
+        Lock::acquire(path, what, false)
+    }
+
+    /// Takes the lock of `path`, created if missing, waiting for another process to release
+    /// it: for the short critical sections (a merge) that every finishing shard must enter.
+    pub fn wait(path: &Path, what: &str) -> Result<Lock, RunError> {
+        Lock::acquire(path, what, true)
+    }
+
+    fn acquire(path: &Path, what: &str, wait: bool) -> Result<Lock, RunError> {
         let mut file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
@@ -162,15 +172,21 @@ impl Lock {
             .truncate(false)
             .open(path)
             .map_err(|e| io_error(Op::Create, path, &e))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => {
-                let holder = holder_of(path);
-                return Err(RunError::Busy(format!(
-                    "{what} is being written by {holder}; wait for it to finish, or choose another --out"
-                )));
+        if wait {
+            file.lock().map_err(|e| io_error(Op::Lock, path, &e))?;
+        } else {
+            match file.try_lock() {
+                Ok(()) => {}
+                Err(std::fs::TryLockError::WouldBlock) => {
+                    let holder = holder_of(path);
+                    return Err(RunError::Busy(format!(
+                        "{what} is being written by {holder}; wait for it to finish, or choose another --out"
+                    )));
+                }
+                Err(std::fs::TryLockError::Error(e)) => {
+                    return Err(io_error(Op::Lock, path, &e));
+                }
             }
-            Err(std::fs::TryLockError::Error(e)) => return Err(io_error(Op::Lock, path, &e)),
         }
         let holder = format!(
             "adaptmc PID {} on host {} (since {})",

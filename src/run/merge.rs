@@ -87,15 +87,16 @@ pub(super) fn merge_whole(dir: &Path, manifest: &mut Manifest) -> Result<Merged,
     finish(dir, manifest)
 }
 
-/// Merges a sharded run if every shard is complete and no other process is merging it (the
-/// one that holds its lock merges it, or has).
+/// Merges a sharded run if every shard is complete and no one has merged it yet. Every shard
+/// calls this after saving its manifest complete, and waits for the run's lock: the checks are
+/// one after another, so the last of them sees every shard complete, even when shards finish
+/// together (with a lock merely tried, two shards finishing at once could each see the other
+/// incomplete, and neither would merge).
 pub(super) fn merge_if_last(dir: &Path) -> Result<Option<Merged>, RunError> {
-    let Ok(_lock) = Lock::take(
+    let _lock = Lock::wait(
         &dir.join(".lock"),
         &format!("run directory {}", dir.display()),
-    ) else {
-        return Ok(None);
-    };
+    )?;
     if dir.join("manifest.json").exists() {
         return Ok(None);
     }

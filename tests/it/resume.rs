@@ -433,6 +433,44 @@ fn an_unfinished_shard_leaves_the_run_unmerged_until_it_is_done() {
     assert_eq!(names, 1400);
 }
 
+/// Two shards that finish together: the first checks whether every shard is in (holding the
+/// run's lock) while the second saves itself complete. The second must wait for the lock and
+/// merge, not give up because the lock is taken and leave a run no one merges.
+#[test]
+fn a_shard_finishing_while_another_checks_the_run_still_merges_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = campaign(tmp.path(), "random", 1.0);
+    let out = tmp.path().join("run");
+    run_ok(&file, &out, &["--shard", "0/2"]);
+    // The first shard's check, held open.
+    let lock = std::fs::File::open(out.join(".lock")).unwrap();
+    lock.lock().unwrap();
+    let mut last = start(&file, &out, &["--shard", "1/2", "--quiet"]);
+    let manifest = out.join("shards/1-of-2.json");
+    let complete =
+        || std::fs::read_to_string(&manifest).is_ok_and(|t| t.contains("\"status\": \"complete\""));
+    for _ in 0..1200 {
+        if complete() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(complete(), "shard 1/2 never saved itself complete");
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        last.try_wait().unwrap().is_none(),
+        "shard 1/2 ended without waiting for the run's lock"
+    );
+    drop(lock);
+    let o = last.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (code, text) = status(&out);
+    assert_eq!(code, 0, "{text}");
+    let reference = tmp.path().join("one");
+    run_ok(&file, &reference, &[]);
+    assert_same_run(&out, &reference);
+}
+
 /// A tmpfs of `kib` KiB at `dir`, if this process may mount one.
 fn mount_tmpfs(dir: &Path, kib: u64) -> bool {
     std::fs::create_dir_all(dir).unwrap();
