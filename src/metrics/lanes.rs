@@ -78,7 +78,7 @@ struct PeakLanes<const W: usize> {
 /// Accumulates the metrics of a block's lanes sample by sample; [`LaneRecorder::finish`] gives
 /// each lane's [`RunMetrics`], equal to its scalar [`Recorder`]'s. Observers given (one for
 /// each of the first lanes) see their lane's samples too.
-pub struct LaneRecorder<'o, const W: usize, const N: usize, const M: usize> {
+pub struct LaneRecorder<'o, const W: usize, const N: usize, const M: usize, const G: usize> {
     observers: Vec<&'o mut dyn Observer>,
     /// One scalar recorder a lane: its settings going in, its totals coming out.
     lanes: Vec<Recorder>,
@@ -107,11 +107,13 @@ pub struct LaneRecorder<'o, const W: usize, const N: usize, const M: usize> {
     peaks: PeakLanes<W>,
     theta: [Lanes<W>; M],
     theta_star: [Lanes<W>; M],
-    gamma: Sym<W, M>,
+    gamma: Sym<W, M, G>,
     gamma_scale: Lanes<W>,
 }
 
-impl<'o, const W: usize, const N: usize, const M: usize> LaneRecorder<'o, W, N, M> {
+impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
+    LaneRecorder<'o, W, N, M, G>
+{
     /// A recorder for `flights` (at most W, compatible) flown with `config`, and observers
     /// of the first lanes' samples.
     pub fn new(
@@ -220,9 +222,11 @@ impl<'o, const W: usize, const N: usize, const M: usize> LaneRecorder<'o, W, N, 
     }
 }
 
-impl<const W: usize, const N: usize, const M: usize> Watch<W, N, M> for LaneRecorder<'_, W, N, M> {
+impl<const W: usize, const N: usize, const M: usize, const G: usize> Watch<W, N, M, G>
+    for LaneRecorder<'_, W, N, M, G>
+{
     #[inline(always)]
-    fn observe(&mut self, b: &Block<'_, W, N, M>) {
+    fn observe(&mut self, b: &Block<'_, W, N, M, G>) {
         let on = b.active;
         let e: [Lanes<W>; N] = std::array::from_fn(|i| b.xm[i] - b.x[i]);
         let mut e2 = e[0] * e[0];
@@ -299,11 +303,11 @@ impl<const W: usize, const N: usize, const M: usize> Watch<W, N, M> for LaneReco
     }
 }
 
-impl<const W: usize, const N: usize, const M: usize> LaneRecorder<'_, W, N, M> {
+impl<const W: usize, const N: usize, const M: usize, const G: usize> LaneRecorder<'_, W, N, M, G> {
     /// The verdict's part of a sample: segment peaks of the twin's growth and the errors kept
     /// for the limit-cycle test, in the lanes past their window's start.
     #[inline(always)]
-    fn observe_verdict(&mut self, b: &Block<'_, W, N, M>, tracked: Lanes<W>, rate: Lanes<W>) {
+    fn observe_verdict(&mut self, b: &Block<'_, W, N, M, G>, tracked: Lanes<W>, rate: Lanes<W>) {
         let t = Lanes::splat(b.t);
         let p = &mut self.peaks;
         let inside = b.active.and(p.window_start.le(t));

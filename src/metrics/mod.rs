@@ -288,9 +288,10 @@ impl<L: AdaptiveLaw> kernel::Job for Measure<'_, '_, L> {
     type Output = Vec<RunMetrics>;
 
     #[inline(always)]
-    fn fly<const W: usize, const M: usize>(self) -> Vec<RunMetrics> {
-        let mut recorder = LaneRecorder::<W, 3, M>::new(self.flights, self.config, self.observers);
-        let flown = kernel::fly::<W, 3, M, L, _>(self.flights, self.config, &mut recorder);
+    fn fly<const W: usize, const M: usize, const G: usize>(self) -> Vec<RunMetrics> {
+        let mut recorder =
+            LaneRecorder::<W, 3, M, G>::new(self.flights, self.config, self.observers);
+        let flown = kernel::fly::<W, 3, M, G, L, _>(self.flights, self.config, &mut recorder);
         recorder.finish(&flown)
     }
 }

@@ -13,6 +13,7 @@ use adaptmc::sim::{
 use nalgebra::DMatrix;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 fn law(rng: &mut impl Rng, kind: usize) -> Law {
     match kind {
@@ -209,19 +210,24 @@ fn the_kernel_flies_what_the_scalar_simulator_flies() {
     let flights = scenarios(duration);
     assert!(flights.iter().any(|f| f.model.plant.m() == 4));
     let batched = measure_all(&flights, &config);
-    let mut wrong = Vec::new();
-    for (i, (f, b)) in flights.iter().zip(&batched).enumerate() {
-        let oracle = measure_scalar(f, &config, &mut ());
-        let d = differences(&oracle, b, 1e-9);
-        if !d.is_empty() {
-            wrong.push(format!(
-                "flight {i} ({} {}): {}",
-                f.controller,
-                oracle.outcome.as_str(),
-                d.join("; ")
-            ));
-        }
-    }
+    // The oracle's runs on every core: they are most of this suite's time.
+    let wrong: Vec<String> = flights
+        .par_iter()
+        .zip(&batched)
+        .enumerate()
+        .filter_map(|(i, (f, b))| {
+            let oracle = measure_scalar(f, &config, &mut ());
+            let d = differences(&oracle, b, 1e-9);
+            (!d.is_empty()).then(|| {
+                format!(
+                    "flight {i} ({} {}): {}",
+                    f.controller,
+                    oracle.outcome.as_str(),
+                    d.join("; ")
+                )
+            })
+        })
+        .collect();
     assert!(
         wrong.is_empty(),
         "{} of {} differ:\n{}",
@@ -253,24 +259,31 @@ impl adaptmc::sim::Observer for Trace {
 fn the_kernel_flies_the_scalar_simulators_samples_bit_for_bit() {
     let duration = 12.0;
     let config = SimConfig::new(duration, 0.001, Integrator::Rk4).unwrap();
-    let mut apart = Vec::new();
-    for (i, f) in scenarios(duration).iter().enumerate().step_by(4) {
-        let (mut a, mut b) = (Trace::default(), Trace::default());
-        measure_scalar(f, &config, &mut a);
-        adaptmc::metrics::measure(f, &config, &mut b);
-        let same = |x: &f64, y: &f64| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
-        let first = a.0.iter().zip(&b.0).position(|(sa, sb)| {
-            sa.len() != sb.len() || !sa.iter().zip(sb).all(|(x, y)| same(x, y))
-        });
-        if a.0.len() != b.0.len() || first.is_some() {
-            apart.push(format!(
-                "flight {i} ({}): {} and {} samples, first apart at {first:?}",
-                f.controller,
-                a.0.len(),
-                b.0.len()
-            ));
-        }
-    }
+    let flights: Vec<(usize, Flight)> = scenarios(duration)
+        .into_iter()
+        .enumerate()
+        .step_by(4)
+        .collect();
+    let apart: Vec<String> = flights
+        .par_iter()
+        .filter_map(|(i, f)| {
+            let (mut a, mut b) = (Trace::default(), Trace::default());
+            measure_scalar(f, &config, &mut a);
+            adaptmc::metrics::measure(f, &config, &mut b);
+            let same = |x: &f64, y: &f64| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
+            let first = a.0.iter().zip(&b.0).position(|(sa, sb)| {
+                sa.len() != sb.len() || !sa.iter().zip(sb).all(|(x, y)| same(x, y))
+            });
+            (a.0.len() != b.0.len() || first.is_some()).then(|| {
+                format!(
+                    "flight {i} ({}): {} and {} samples, first apart at {first:?}",
+                    f.controller,
+                    a.0.len(),
+                    b.0.len()
+                )
+            })
+        })
+        .collect();
     assert!(apart.is_empty(), "{}", apart.join("\n"));
 }
 

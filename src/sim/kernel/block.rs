@@ -23,14 +23,14 @@ use crate::sim::{Command, Flight, Flown, SimConfig, Stop};
 
 /// The state a loop integrates: x, xm, Θ (M, one input) and Γ (M × M, symmetric).
 #[derive(Clone, Copy)]
-struct State<const W: usize, const N: usize, const M: usize> {
+struct State<const W: usize, const N: usize, const M: usize, const G: usize> {
     x: [Lanes<W>; N],
     xm: [Lanes<W>; N],
     theta: [Lanes<W>; M],
-    gamma: Sym<W, M>,
+    gamma: Sym<W, M, G>,
 }
 
-impl<const W: usize, const N: usize, const M: usize> State<W, N, M> {
+impl<const W: usize, const N: usize, const M: usize, const G: usize> State<W, N, M, G> {
     #[inline(always)]
     fn zero() -> Self {
         let z = Lanes::splat(0.0);
@@ -225,9 +225,9 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
 
     /// What the law sees at `y` from the measured state and its basis.
     #[inline(always)]
-    fn tracking<'a>(
+    fn tracking<'a, const G: usize>(
         &self,
-        y: &'a State<W, N, M>,
+        y: &'a State<W, N, M, G>,
         x_meas: &[Lanes<W>; N],
         phi: &'a [Lanes<W>; M],
     ) -> LaneTracking<'a, W, M> {
@@ -245,7 +245,12 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
 
     /// The closed loop's right-hand side, as [`crate::sim::dynamics`] has it.
     #[inline(always)]
-    fn derivative(&self, y: &State<W, N, M>, r: Lanes<W>, held: &Held<W, N, M>) -> State<W, N, M> {
+    fn derivative<const G: usize>(
+        &self,
+        y: &State<W, N, M, G>,
+        r: Lanes<W>,
+        held: &Held<W, N, M>,
+    ) -> State<W, N, M, G> {
         let mut d = State::zero();
         let phi_true = self.basis(&y.x);
         let mut up = held.u_plant;
@@ -310,7 +315,11 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
 
     /// The twin's distance from the loop: sqrt(δxᵀ P δx + ‖δΘ‖² / γ0) (x alone without a law).
     #[inline(always)]
-    fn twin_distance(&self, twin: &State<W, N, M>, primary: &State<W, N, M>) -> Lanes<W> {
+    fn twin_distance<const G: usize>(
+        &self,
+        twin: &State<W, N, M, G>,
+        primary: &State<W, N, M, G>,
+    ) -> Lanes<W> {
         let mut d2 = Lanes::splat(0.0);
         for i in 0..N {
             for j in 0..N {
@@ -331,7 +340,11 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
 
     /// ⟨Γ, Γ̇⟩ of the covariance update at `y`, per lane.
     #[inline(always)]
-    fn gamma_update_direction(&self, y: &State<W, N, M>, held: &Held<W, N, M>) -> Lanes<W> {
+    fn gamma_update_direction<const G: usize>(
+        &self,
+        y: &State<W, N, M, G>,
+        held: &Held<W, N, M>,
+    ) -> Lanes<W> {
         let Some(cov) = self.covariance else {
             return Lanes::splat(0.0);
         };
@@ -353,7 +366,7 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
 
     /// The stiffness estimate of [`crate::sim::dynamics`], from the step's measured Φ.
     #[inline(always)]
-    fn stiffness(&self, y: &State<W, N, M>, x_meas: &[Lanes<W>; N]) -> Lanes<W> {
+    fn stiffness<const G: usize>(&self, y: &State<W, N, M, G>, x_meas: &[Lanes<W>; N]) -> Lanes<W> {
         if !L::ADAPTS {
             return self.stiff_plant;
         }
@@ -379,11 +392,11 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
 
 /// One RK4 (or Euler) step of `h` per lane, the command at its stages given.
 #[inline(always)]
-fn integrate<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw>(
+fn integrate<const W: usize, const N: usize, const M: usize, const G: usize, L: AdaptiveLaw>(
     lp: &Loop<W, N, M, L>,
     r: &[Lanes<W>; 3],
     rk4: bool,
-    y: &mut State<W, N, M>,
+    y: &mut State<W, N, M, G>,
     h: Lanes<W>,
     held: &Held<W, N, M>,
 ) {
@@ -395,29 +408,29 @@ fn integrate<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw>(
     let half = h * 0.5;
     let k2 = lp.derivative(&y.plus(half, &k1), r[1], held);
     let k3 = lp.derivative(&y.plus(half, &k2), r[1], held);
-    let k4 = lp.derivative(&y.plus(h, &k3), r[2], held);
-    let sixth = h * (1.0 / 6.0);
+    // k1 + 2 (k2 + k3) before k4 is flown, so that k1, k2 and k3 need not be kept through it;
+    // the same operations as the scalar integrator's.
     let two = Lanes::splat(2.0);
-    let mut sum = k2;
-    sum.for_each_with(&k3, |a, b| *a += *b);
-    let mut out = *y;
-    let mut total = k1;
-    total.for_each_with(&sum, |a, b| *a = two.mul_add(*b, *a));
+    let mut total = k2;
+    total.for_each_with(&k3, |a, b| *a += *b);
+    total.for_each_with(&k1, |a, b| *a = two.mul_add(*a, *b));
+    let k4 = lp.derivative(&y.plus(h, &k3), r[2], held);
     total.for_each_with(&k4, |a, b| *a += *b);
-    out.for_each_with(&total, |o, k| *o = sixth.mul_add(*k, *o));
-    *y = out;
+    let sixth = h * (1.0 / 6.0);
+    y.for_each_with(&total, |o, k| *o = sixth.mul_add(*k, *o));
 }
 
-/// The input delay lines of a block: a ring of past controls (its length a power of two),
-/// each lane read `whole` samples back and interpolated by `frac` towards the sample before,
-/// as [`crate::sim::DelayLine`].
+/// The input delay lines of a block: a ring of past controls (its length a power of two)
+/// in which each lane stores a control `whole` slots ahead of the step it was commanded at,
+/// so that every lane's control of `td` ago is in the same slot: one load for the block,
+/// interpolated by `frac` towards the slot before, as [`crate::sim::DelayLine`].
 #[derive(Clone)]
 struct Delays<const W: usize> {
     ring: Vec<Lanes<W>>,
     whole: [usize; W],
-    frac: [f64; W],
+    frac: Lanes<W>,
     /// Pushes after which a lane reads stored controls (before, it reads 0).
-    ready: [usize; W],
+    ready: Lanes<W>,
     pushes: usize,
 }
 
@@ -428,8 +441,10 @@ impl<const W: usize> Delays<W> {
         Delays {
             ring: vec![Lanes::splat(0.0); len],
             whole,
-            frac,
-            ready: std::array::from_fn(|i| whole[i] + usize::from(frac[i] > 0.0) + 1),
+            frac: Lanes(frac),
+            ready: Lanes(std::array::from_fn(|i| {
+                (whole[i] + usize::from(frac[i] > 0.0) + 1) as f64
+            })),
             pushes: 0,
         }
     }
@@ -438,23 +453,19 @@ impl<const W: usize> Delays<W> {
     #[inline(always)]
     fn push(&mut self, u: Lanes<W>) -> Lanes<W> {
         let wrap = self.ring.len() - 1;
-        let newest = self.pushes & wrap;
-        self.ring[newest] = u;
-        self.pushes += 1;
-        let mut out = [0.0; W];
-        for (i, o) in out.iter_mut().enumerate() {
-            if self.pushes < self.ready[i] {
-                continue;
-            }
-            let (whole, frac) = (self.whole[i], self.frac[i]);
-            let back = |k: usize| self.ring[newest.wrapping_sub(k) & wrap].0[i];
-            *o = if frac > 0.0 {
-                (1.0 - frac) * back(whole) + frac * back(whole + 1)
-            } else {
-                back(whole)
-            };
+        let newest = self.pushes;
+        for i in 0..W {
+            self.ring[(newest + self.whole[i]) & wrap].0[i] = u.0[i];
         }
-        Lanes(out)
+        self.pushes += 1;
+        // Slot `newest` holds each lane's control of `whole` steps ago, the slot before it
+        // the control of one step earlier (the ring holds at least whole + 2 slots).
+        let later = self.ring[newest & wrap];
+        let earlier = self.ring[newest.wrapping_sub(1) & wrap];
+        let zero = Lanes::splat(0.0);
+        let between = (Lanes::splat(1.0) - self.frac) * later + self.frac * earlier;
+        let out = Lanes::select(self.frac.gt(zero), between, later);
+        Lanes::select(self.ready.le(Lanes::splat(self.pushes as f64)), out, zero)
     }
 
     /// Moves the stored controls to `base + scale (self - base)` in every lane.
@@ -476,8 +487,8 @@ impl<const W: usize> Delays<W> {
 
 /// One copy of the block's loops: state, delays and the actuators' last output.
 #[derive(Clone)]
-struct Copy_<const W: usize, const N: usize, const M: usize> {
-    y: State<W, N, M>,
+struct Copy_<const W: usize, const N: usize, const M: usize, const G: usize> {
+    y: State<W, N, M, G>,
     delays: Delays<W>,
     u: Lanes<W>,
     u_last: Lanes<W>,
@@ -498,12 +509,12 @@ struct Track<const W: usize> {
 impl<const W: usize> Track<W> {
     /// Puts the twin of the lanes of `m` back at its injection distance from the loop.
     #[inline(always)]
-    fn inject<const N: usize, const M: usize, L: AdaptiveLaw>(
+    fn inject<const N: usize, const M: usize, const G: usize, L: AdaptiveLaw>(
         &mut self,
         lp: &Loop<W, N, M, L>,
         m: Mask<W>,
-        twin: &mut Copy_<W, N, M>,
-        primary: &Copy_<W, N, M>,
+        twin: &mut Copy_<W, N, M, G>,
+        primary: &Copy_<W, N, M, G>,
     ) {
         twin.y.take_where(m, &primary.y);
         twin.delays.take_where(m, &primary.delays);
@@ -521,13 +532,13 @@ impl<const W: usize> Track<W> {
     /// Measures the twin after a step (but where it was just restarted, `bad`), and rescales
     /// it towards the loop where it drifted out of the band.
     #[inline(always)]
-    fn follow<const N: usize, const M: usize, L: AdaptiveLaw>(
+    fn follow<const N: usize, const M: usize, const G: usize, L: AdaptiveLaw>(
         &mut self,
         lp: &Loop<W, N, M, L>,
         bad: Mask<W>,
         active: Mask<W>,
-        twin: &mut Copy_<W, N, M>,
-        primary: &Copy_<W, N, M>,
+        twin: &mut Copy_<W, N, M, G>,
+        primary: &Copy_<W, N, M, G>,
     ) {
         let d = lp.twin_distance(&twin.y, &primary.y);
         self.now = Lanes::select(bad, self.now, d);
@@ -559,7 +570,7 @@ struct Actuators<const W: usize> {
     rate: Lanes<W>,
 }
 
-impl<const W: usize, const N: usize, const M: usize> Copy_<W, N, M> {
+impl<const W: usize, const N: usize, const M: usize, const G: usize> Copy_<W, N, M, G> {
     /// u = -Kx x + Kr r - Θᵀ Φ(x) of the measured state, through the actuator and the delay.
     #[inline(always)]
     fn control<L: AdaptiveLaw>(
@@ -599,7 +610,14 @@ impl<const W: usize, const N: usize, const M: usize> Copy_<W, N, M> {
 /// block at every sample, and returns how each lane's flight ended. Every flight must share
 /// the model and the controller's law and gain kinds with the first ([`super::compatible`]).
 #[inline(always)]
-pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: Watch<W, N, M>>(
+pub fn fly<
+    const W: usize,
+    const N: usize,
+    const M: usize,
+    const G: usize,
+    L: AdaptiveLaw,
+    Wt: Watch<W, N, M, G>,
+>(
     flights: &[&Flight],
     config: &SimConfig,
     watch: &mut Wt,
@@ -734,7 +752,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
     for (i, f) in flights.iter().enumerate() {
         (whole[i], frac[i]) = crate::sim::DelayLine::split(f.delay_s, dt);
     }
-    let mut primary = Copy_::<W, N, M> {
+    let mut primary = Copy_::<W, N, M, G> {
         y: State::zero(),
         delays: Delays::new(whole, frac),
         u: Lanes::splat(0.0),
@@ -905,13 +923,14 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
             u_plant: twin.u_plant,
             ..held_p
         };
-        let all_on = active.all();
+        // Lanes done with their sub-steps, or stopped, keep their state: copied only where
+        // some lane does, so that a block flying whole keeps fewer states in memory.
+        let masked = !(active.all() && most == 1);
         for s in 0..most {
             let on = active.and(Lanes::splat(f64::from(s)).lt(substeps));
             let ts = tl + h * f64::from(s);
             let rs = cmd.stages(ts, h);
-            let masked = !(all_on && most == 1);
-            let (before_p, before_t) = (primary.y, twin.y);
+            let before = masked.then_some((primary.y, twin.y));
             sub_step(
                 &lp,
                 &rs,
@@ -921,8 +940,7 @@ pub fn fly<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw, Wt: W
                 (&held_p, &held_t),
                 r0,
             );
-            // Lanes done with their sub-steps, or stopped, keep their state.
-            if masked {
+            if let Some((before_p, before_t)) = before {
                 let off = on.negate();
                 primary.y.take_where(off, &before_p);
                 twin.y.take_where(off, &before_t);
@@ -998,29 +1016,36 @@ enum Pass {
 /// through one call of [`integrate`], so that the right-hand side is compiled once a kernel.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn sub_step<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw>(
+fn sub_step<const W: usize, const N: usize, const M: usize, const G: usize, L: AdaptiveLaw>(
     lp: &Loop<W, N, M, L>,
     r: &[Lanes<W>; 3],
     rk4: bool,
-    (primary, twin): (&mut State<W, N, M>, &mut State<W, N, M>),
+    (primary, twin): (&mut State<W, N, M, G>, &mut State<W, N, M, G>),
     h: Lanes<W>,
     (held_p, held_t): (&Held<W, N, M>, &Held<W, N, M>),
     r0: Option<Lanes<W>>,
 ) {
     let (zero, one) = (Lanes::splat(0.0), Lanes::splat(1.0));
-    let before = *primary;
-    let mut free = before;
+    // The sub-step's start and its free end, kept only under projection, which flies the
+    // loop again from the start.
+    let before = r0.map(|_| *primary);
+    let mut free = None;
     let mut needs = Mask::splat(false);
     let (mut along_chord, mut d_free) = (zero, zero);
     let (mut rate, mut scale) = (one, one);
     let mut pass = Pass::Free;
     loop {
-        // Each pass flies a copy of its state, so that the compiler keeps it apart from the
-        // others (a reference to one or the other would keep every state in memory).
-        let (mut y, held) = match pass {
-            Pass::Free => (*primary, held_p),
-            Pass::Held | Pass::AtRate => (before, held_p),
-            Pass::Twin => (*twin, held_t),
+        // Each pass flies its copy in place: the loop (from the sub-step's start again
+        // under projection) or the twin.
+        let (y, held) = match pass {
+            Pass::Free => (&mut *primary, held_p),
+            Pass::Held | Pass::AtRate => {
+                if let Some(before) = &before {
+                    *primary = *before;
+                }
+                (&mut *primary, held_p)
+            }
+            Pass::Twin => (&mut *twin, held_t),
         };
         let gamma_rate = match pass {
             Pass::Free => one,
@@ -1031,28 +1056,25 @@ fn sub_step<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw>(
             gamma_rate,
             ..*held
         };
-        integrate(lp, r, rk4, &mut y, h, &held);
-        let y = &mut y;
+        integrate(lp, r, rk4, y, h, &held);
         pass = match (pass, r0) {
-            (Pass::Free, None) => {
-                *primary = *y;
-                Pass::Twin
-            }
+            (Pass::Free, None) => Pass::Twin,
             (Pass::Free, Some(r0)) => {
-                *primary = *y;
+                let y = &*y;
+                let before = before.as_ref().unwrap_or(y);
                 let (old2, new2, bound2) = (before.gamma_norm2(), y.gamma_norm2(), r0 * r0);
                 needs = projection::needed(old2, new2, bound2);
                 if !needs.any() {
                     Pass::Twin
                 } else {
-                    free = *y;
-                    let mut delta = free.gamma;
+                    free = Some(*y);
+                    let mut delta = y.gamma;
                     delta.for_each_with(&before.gamma, |d, b| *d = *d - *b);
                     let delta_at = |i, j| delta.at(i, j);
                     let a = norm2(delta_at, M);
                     let b = inner(before.gamma_at(), delta_at, M);
                     along_chord = projection::along_chord(a, b, old2 - bound2);
-                    d_free = lp.gamma_update_direction(&free, held_p);
+                    d_free = lp.gamma_update_direction(y, held_p);
                     Pass::Held
                 }
             }
@@ -1065,18 +1087,18 @@ fn sub_step<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw>(
             (Pass::AtRate, _) => {
                 // Lanes that needed it flew again at their rate; the others keep the free
                 // sub-step.
-                y.take_where(needs.negate(), &free);
+                if let Some(free) = &free {
+                    y.take_where(needs.negate(), free);
+                }
                 let back = projection::back_on_bound(y.gamma_norm2(), r0.unwrap_or(one));
                 scale = Lanes::select(needs, back, one);
                 y.scale_gamma(scale);
-                *primary = *y;
                 Pass::Twin
             }
             (Pass::Twin, _) => {
                 if r0.is_some() {
                     y.scale_gamma(scale);
                 }
-                *twin = *y;
                 return;
             }
         };

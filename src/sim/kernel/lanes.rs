@@ -273,14 +273,21 @@ impl<const W: usize> Mask<W> {
 }
 
 /// A symmetric M × M matrix of lanes (the gain Γ, M ≤ 4): only its upper triangle is kept
-/// and integrated, row by row in one flat array, which leaves fewer numbers to hold in
-/// registers; it reads whole.
+/// and integrated, row by row in one flat array of G = M (M + 1) / 2 lanes (a parameter of
+/// its own: stable Rust cannot size an array by an expression of M), which leaves fewer
+/// numbers to copy and to hold in registers; it reads whole.
 #[derive(Clone, Copy, Debug)]
-pub struct Sym<const W: usize, const M: usize>([Lanes<W>; 10]);
+pub struct Sym<const W: usize, const M: usize, const G: usize>([Lanes<W>; G]);
 
-impl<const W: usize, const M: usize> Sym<W, M> {
-    /// Entries kept.
-    const LEN: usize = M * (M + 1) / 2;
+impl<const W: usize, const M: usize, const G: usize> Sym<W, M, G> {
+    /// Entries kept: G, which must be M (M + 1) / 2.
+    const LEN: usize = {
+        assert!(
+            G == M * (M + 1) / 2,
+            "a Sym of M x M keeps M (M + 1) / 2 entries"
+        );
+        G
+    };
 
     /// Where entry (i, j), i ≤ j, is kept.
     #[inline(always)]
@@ -294,7 +301,8 @@ impl<const W: usize, const M: usize> Sym<W, M> {
     #[inline(always)]
     pub fn diagonal(v: Lanes<W>) -> Self {
         const { assert!(M <= 4, "a Sym holds at most 4 x 4") };
-        let mut s = Sym([Lanes::splat(0.0); 10]);
+        let _ = Self::LEN;
+        let mut s = Sym([Lanes::splat(0.0); G]);
         for i in 0..M {
             s.0[Self::index(i, i)] = v;
         }
@@ -456,15 +464,15 @@ mod tests {
 
     #[test]
     fn sym_keeps_the_upper_triangle_and_reads_whole() {
-        let mut s = Sym::<2, 4>::diagonal(Lanes::splat(1.0));
+        let mut s = Sym::<2, 4, 10>::diagonal(Lanes::splat(1.0));
         let mut seen = std::collections::BTreeSet::new();
         for i in 0..4 {
             for j in i..4 {
                 assert!(
-                    seen.insert(Sym::<2, 4>::index(i, j)),
+                    seen.insert(Sym::<2, 4, 10>::index(i, j)),
                     "({i}, {j}) shares a slot"
                 );
-                assert_eq!(Sym::<2, 4>::index(i, j), Sym::<2, 4>::index(j, i));
+                assert_eq!(Sym::<2, 4, 10>::index(i, j), Sym::<2, 4, 10>::index(j, i));
             }
         }
         assert_eq!(

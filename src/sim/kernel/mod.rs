@@ -133,7 +133,7 @@ pub fn compatible(a: &Flight, b: &Flight) -> bool {
 pub(crate) trait Job {
     type Output;
     /// Must be `#[inline(always)]`, so that its body is compiled for the instruction set.
-    fn fly<const W: usize, const M: usize>(self) -> Self::Output;
+    fn fly<const W: usize, const M: usize, const G: usize>(self) -> Self::Output;
 }
 
 /// Runs `job` compiled for `isa` (which must be this machine's or narrower), with M = 4
@@ -144,36 +144,36 @@ pub(crate) fn run<J: Job>(isa: Isa, bias: bool, job: J) -> J::Output {
     match (isa, bias) {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Isa::widest` found these features on this machine.
-        (Isa::Avx512, true) => unsafe { run_avx512::<J, 4>(job) },
+        (Isa::Avx512, true) => unsafe { run_avx512::<J, 4, 10>(job) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        (Isa::Avx512, false) => unsafe { run_avx512::<J, 3>(job) },
+        (Isa::Avx512, false) => unsafe { run_avx512::<J, 3, 6>(job) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        (Isa::Avx2, true) => unsafe { run_avx2::<J, 4>(job) },
+        (Isa::Avx2, true) => unsafe { run_avx2::<J, 4, 10>(job) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        (Isa::Avx2, false) => unsafe { run_avx2::<J, 3>(job) },
-        (_, true) => run_portable::<J, 4>(job),
-        (_, false) => run_portable::<J, 3>(job),
+        (Isa::Avx2, false) => unsafe { run_avx2::<J, 3, 6>(job) },
+        (_, true) => run_portable::<J, 4, 10>(job),
+        (_, false) => run_portable::<J, 3, 6>(job),
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
 #[inline(never)]
-unsafe fn run_avx512<J: Job, const M: usize>(job: J) -> J::Output {
-    job.fly::<8, M>()
+unsafe fn run_avx512<J: Job, const M: usize, const G: usize>(job: J) -> J::Output {
+    job.fly::<8, M, G>()
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline(never)]
-unsafe fn run_avx2<J: Job, const M: usize>(job: J) -> J::Output {
-    job.fly::<4, M>()
+unsafe fn run_avx2<J: Job, const M: usize, const G: usize>(job: J) -> J::Output {
+    job.fly::<4, M, G>()
 }
 
 #[inline(never)]
-fn run_portable<J: Job, const M: usize>(job: J) -> J::Output {
-    job.fly::<2, M>()
+fn run_portable<J: Job, const M: usize, const G: usize>(job: J) -> J::Output {
+    job.fly::<2, M, G>()
 }

@@ -5,7 +5,7 @@ use super::lanes::{Lanes, Mask, Sym};
 use crate::sim::{Observer, Sample};
 
 /// A block at one sample time t_k, every lane at once (the [`Sample`] of each lane).
-pub struct Block<'a, const W: usize, const N: usize, const M: usize> {
+pub struct Block<'a, const W: usize, const N: usize, const M: usize, const G: usize> {
     pub t: f64,
     /// Lanes flying at t_k; the others have stopped (or are padding) and hold stale values.
     pub active: Mask<W>,
@@ -18,7 +18,7 @@ pub struct Block<'a, const W: usize, const N: usize, const M: usize> {
     pub u_plant: Lanes<W>,
     pub theta: &'a [Lanes<W>; M],
     /// Γ before normalization.
-    pub gamma: &'a Sym<W, M>,
+    pub gamma: &'a Sym<W, M, G>,
     /// Factor the law applies to Γ: 1 / (1 + Φᵀ R Φ) with gain normalization, else 1.
     pub gamma_scale: Lanes<W>,
     /// Θ* in effect (zero before the uncertainty's onset).
@@ -36,7 +36,7 @@ pub struct Block<'a, const W: usize, const N: usize, const M: usize> {
     pub stiffness: Lanes<W>,
 }
 
-impl<const W: usize, const N: usize, const M: usize> Block<'_, W, N, M> {
+impl<const W: usize, const N: usize, const M: usize, const G: usize> Block<'_, W, N, M, G> {
     /// The twin's log growth in lane `i`, as [`Sample::twin_growth`] has it.
     #[inline(always)]
     pub fn twin_growth(&self, i: usize) -> f64 {
@@ -45,14 +45,14 @@ impl<const W: usize, const N: usize, const M: usize> Block<'_, W, N, M> {
 }
 
 /// Looks at a block at every sample.
-pub trait Watch<const W: usize, const N: usize, const M: usize> {
-    fn observe(&mut self, block: &Block<'_, W, N, M>);
+pub trait Watch<const W: usize, const N: usize, const M: usize, const G: usize> {
+    fn observe(&mut self, block: &Block<'_, W, N, M, G>);
 }
 
 /// Sends each lane's [`Sample`] to its observer (the first lanes' observers given), while the
 /// lane flies: traces of single runs, the slow path.
-pub fn send_samples<const W: usize, const N: usize, const M: usize>(
-    b: &Block<'_, W, N, M>,
+pub fn send_samples<const W: usize, const N: usize, const M: usize, const G: usize>(
+    b: &Block<'_, W, N, M, G>,
     observers: &mut [&mut dyn Observer],
 ) {
     for (i, observer) in observers.iter_mut().enumerate() {
