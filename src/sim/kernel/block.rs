@@ -1104,3 +1104,45 @@ fn sub_step<const W: usize, const N: usize, const M: usize, const G: usize, L: A
         };
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::DelayLine;
+
+    /// Each lane of a block's delay lines returns what a scalar [`DelayLine`] of its own delay
+    /// returns, bit for bit: whole and fractional delays, zero, the longest of the block and
+    /// one shorter than a step, from the first push (zeros before anything was commanded)
+    /// through many wraps of the ring.
+    #[test]
+    fn each_lane_of_the_delay_lines_delays_as_a_scalar_line() {
+        const W: usize = 8;
+        let dt = 0.001;
+        let delays = [0.0, 0.0004, 0.001, 0.0025, 0.05, 0.0317, 0.1, 0.0999];
+        let (mut whole, mut frac) = ([0usize; W], [0.0; W]);
+        for (i, td) in delays.iter().enumerate() {
+            (whole[i], frac[i]) = DelayLine::split(*td, dt);
+        }
+        let mut block = Delays::<W>::new(whole, frac);
+        let mut lines: Vec<DelayLine> =
+            delays.iter().map(|td| DelayLine::new(*td, dt, 1)).collect();
+        for k in 0..1000 {
+            let u = Lanes(std::array::from_fn(|i| {
+                ((k * 7 + i * 13) as f64 * 0.37).sin()
+            }));
+            let out = block.push(u);
+            for (i, line) in lines.iter_mut().enumerate() {
+                let mut want = [0.0];
+                line.push(&[u.0[i]], &mut want);
+                assert_eq!(
+                    out.0[i].to_bits(),
+                    want[0].to_bits(),
+                    "push {k}, lane {i} (td = {} s): {} against {}",
+                    delays[i],
+                    out.0[i],
+                    want[0]
+                );
+            }
+        }
+    }
+}
