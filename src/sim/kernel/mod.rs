@@ -128,8 +128,9 @@ pub fn compatible(a: &Flight, b: &Flight) -> bool {
         && kind(a) == kind(b)
 }
 
-/// Work for a block of the paper's size: flies it (with [`fly`]) for a block width W and M
-/// basis functions, in code compiled for the instruction set [`run`] picked.
+/// Work for a block of the paper's size: flies it (with [`fly`]) for a block width W, M
+/// basis functions and G = M (M + 1) / 2 entries of Γ's triangle ([`Sym`]), in code compiled
+/// for the instruction set [`run`] picked.
 pub(crate) trait Job {
     type Output;
     /// Must be `#[inline(always)]`, so that its body is compiled for the instruction set.
