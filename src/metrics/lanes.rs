@@ -228,7 +228,12 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> Watch<W, N,
     #[inline(always)]
     fn observe(&mut self, b: &Block<'_, W, N, M, G>) {
         let on = b.active;
-        let e: [Lanes<W>; N] = std::array::from_fn(|i| b.xm[i] - b.x[i]);
+        // A loop, not `std::array::from_fn`: the compiler left that a call, outside the
+        // kernel's instruction set, and each subtraction in it a call too.
+        let mut e = [Lanes::splat(0.0); N];
+        for (e, (xm, x)) in e.iter_mut().zip(b.xm.iter().zip(b.x)) {
+            *e = *xm - *x;
+        }
         let mut e2 = e[0] * e[0];
         for v in &e[1..] {
             e2 += *v * *v;

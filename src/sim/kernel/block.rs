@@ -45,8 +45,22 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> State<W, N,
     /// self + h · k, lane by lane.
     #[inline(always)]
     fn plus(&self, h: Lanes<W>, k: &Self) -> Self {
-        let mut out = *self;
-        out.for_each_with(k, |o, k| *o = h.mul_add(*k, *o));
+        self.zip_with(k, |y, k| h.mul_add(k, y))
+    }
+
+    /// f of each entry of self and the same entry of `other`, a new state built entry by
+    /// entry.
+    #[inline(always)]
+    fn zip_with(&self, other: &Self, f: impl Fn(Lanes<W>, Lanes<W>) -> Lanes<W>) -> Self {
+        let mut out = State::zero();
+        for i in 0..N {
+            out.x[i] = f(self.x[i], other.x[i]);
+            out.xm[i] = f(self.xm[i], other.xm[i]);
+        }
+        for i in 0..M {
+            out.theta[i] = f(self.theta[i], other.theta[i]);
+        }
+        out.gamma = self.gamma.zip_with(&other.gamma, f);
         out
     }
 
@@ -72,9 +86,15 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> State<W, N,
 
     #[inline(always)]
     fn all_finite(&self) -> Mask<W> {
+        // Plain loops: through an iterator's closure, the compiler left the checks calls,
+        // outside the kernel's instruction set.
         let mut ok = Mask::splat(true);
-        let mut s = *self;
-        s.for_each_with(self, |a, _| ok = ok.and(a.is_finite()));
+        for v in self.x.iter().chain(&self.xm).chain(&self.theta) {
+            ok = ok.and(v.is_finite());
+        }
+        for v in self.gamma.entries() {
+            ok = ok.and(v.is_finite());
+        }
         ok
     }
 
@@ -219,7 +239,9 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
     #[inline(always)]
     fn basis(&self, x: &[Lanes<W>; N]) -> [Lanes<W>; M] {
         let mut phi = [Lanes::splat(1.0); M];
-        phi[..N].copy_from_slice(x);
+        for (p, v) in phi.iter_mut().zip(x) {
+            *p = *v;
+        }
         phi
     }
 
@@ -411,11 +433,11 @@ fn integrate<const W: usize, const N: usize, const M: usize, const G: usize, L: 
     // k1 + 2 (k2 + k3) before k4 is flown, so that k1, k2 and k3 need not be kept through it;
     // the same operations as the scalar integrator's.
     let two = Lanes::splat(2.0);
-    let mut total = k2;
-    total.for_each_with(&k3, |a, b| *a += *b);
-    total.for_each_with(&k1, |a, b| *a = two.mul_add(*a, *b));
+    let total = k2
+        .zip_with(&k3, |a, b| a + b)
+        .zip_with(&k1, |a, b| two.mul_add(a, b));
     let k4 = lp.derivative(&y.plus(h, &k3), r[2], held);
-    total.for_each_with(&k4, |a, b| *a += *b);
+    let total = total.zip_with(&k4, |a, b| a + b);
     let sixth = h * (1.0 / 6.0);
     y.for_each_with(&total, |o, k| *o = sixth.mul_add(*k, *o));
 }
@@ -1113,12 +1135,16 @@ mod tests {
     /// Each lane of a block's delay lines returns what a scalar [`DelayLine`] of its own delay
     /// returns, bit for bit: whole and fractional delays, zero, the longest of the block and
     /// one shorter than a step, from the first push (zeros before anything was commanded)
-    /// through many wraps of the ring.
+    /// through many wraps of the ring. (Blocks of 4 and 8 lanes compute with AVX2 and AVX-512
+    /// and fly only where the machine has them; the lane loop of other widths is the same
+    /// code, and 16 lanes hold the delays below twice.)
     #[test]
     fn each_lane_of_the_delay_lines_delays_as_a_scalar_line() {
-        const W: usize = 8;
+        const W: usize = 16;
         let dt = 0.001;
-        let delays = [0.0, 0.0004, 0.001, 0.0025, 0.05, 0.0317, 0.1, 0.0999];
+        let delays: [f64; W] = std::array::from_fn(|i| {
+            [0.0, 0.0004, 0.001, 0.0025, 0.05, 0.0317, 0.1, 0.0999][i % 8] * (1 + i / 8) as f64
+        });
         let (mut whole, mut frac) = ([0usize; W], [0.0; W]);
         for (i, td) in delays.iter().enumerate() {
             (whole[i], frac[i]) = DelayLine::split(*td, dt);
