@@ -1048,9 +1048,9 @@ fn sub_step<const W: usize, const N: usize, const M: usize, const G: usize, L: A
     r0: Option<Lanes<W>>,
 ) {
     let (zero, one) = (Lanes::splat(0.0), Lanes::splat(1.0));
-    // The sub-step's start and its free end, kept only under projection, which flies the
-    // loop again from the start.
-    let before = r0.map(|_| *primary);
+    // Under projection, its bound and the sub-step's start (it flies the loop again from
+    // there), and the free end once it has one.
+    let projecting = r0.map(|r0| (r0, *primary));
     let mut free = None;
     let mut needs = Mask::splat(false);
     let (mut along_chord, mut d_free) = (zero, zero);
@@ -1059,15 +1059,12 @@ fn sub_step<const W: usize, const N: usize, const M: usize, const G: usize, L: A
     loop {
         // Each pass flies its copy in place: the loop (from the sub-step's start again
         // under projection) or the twin.
+        if let (Pass::Held | Pass::AtRate, Some((_, start))) = (pass, &projecting) {
+            *primary = *start;
+        }
         let (y, held) = match pass {
-            Pass::Free => (&mut *primary, held_p),
-            Pass::Held | Pass::AtRate => {
-                if let Some(before) = &before {
-                    *primary = *before;
-                }
-                (&mut *primary, held_p)
-            }
             Pass::Twin => (&mut *twin, held_t),
+            _ => (&mut *primary, held_p),
         };
         let gamma_rate = match pass {
             Pass::Free => one,
@@ -1079,11 +1076,10 @@ fn sub_step<const W: usize, const N: usize, const M: usize, const G: usize, L: A
             ..*held
         };
         integrate(lp, r, rk4, y, h, &held);
-        pass = match (pass, r0) {
+        pass = match (pass, &projecting) {
             (Pass::Free, None) => Pass::Twin,
-            (Pass::Free, Some(r0)) => {
-                let y = &*y;
-                let before = before.as_ref().unwrap_or(y);
+            (Pass::Free, Some((r0, before))) => {
+                let (y, r0) = (&*y, *r0);
                 let (old2, new2, bound2) = (before.gamma_norm2(), y.gamma_norm2(), r0 * r0);
                 needs = projection::needed(old2, new2, bound2);
                 if !needs.any() {
@@ -1106,23 +1102,24 @@ fn sub_step<const W: usize, const N: usize, const M: usize, const G: usize, L: A
                 rate = Lanes::select(needs, along_chord.max(to_tangent), one);
                 Pass::AtRate
             }
-            (Pass::AtRate, _) => {
+            (Pass::AtRate, Some((r0, _))) => {
                 // Lanes that needed it flew again at their rate; the others keep the free
                 // sub-step.
                 if let Some(free) = &free {
                     y.take_where(needs.negate(), free);
                 }
-                let back = projection::back_on_bound(y.gamma_norm2(), r0.unwrap_or(one));
+                let back = projection::back_on_bound(y.gamma_norm2(), *r0);
                 scale = Lanes::select(needs, back, one);
                 y.scale_gamma(scale);
                 Pass::Twin
             }
-            (Pass::Twin, _) => {
-                if r0.is_some() {
-                    y.scale_gamma(scale);
-                }
+            // Only projection flies the loop at a rate.
+            (Pass::AtRate, None) => Pass::Twin,
+            (Pass::Twin, Some(_)) => {
+                y.scale_gamma(scale);
                 return;
             }
+            (Pass::Twin, None) => return,
         };
     }
 }
