@@ -42,26 +42,35 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> State<W, N,
         }
     }
 
-    /// self + h · k, lane by lane.
+    /// Entries in all: x, xm, Θ and Γ's triangle, the order of [`State::slot`].
+    const SLOTS: usize = 2 * N + M + G;
+
+    /// Entry `c` of x, xm, Θ and Γ's triangle counted in that order.
     #[inline(always)]
-    fn plus(&self, h: Lanes<W>, k: &Self) -> Self {
-        self.zip_with(k, |y, k| h.mul_add(k, y))
+    fn slot(&mut self, c: usize) -> &mut Lanes<W> {
+        if c < N {
+            &mut self.x[c]
+        } else if c < 2 * N {
+            &mut self.xm[c - N]
+        } else if c < 2 * N + M {
+            &mut self.theta[c - 2 * N]
+        } else {
+            self.gamma.entry(c - 2 * N - M)
+        }
     }
 
-    /// f of each entry of self and the same entry of `other`, a new state built entry by
-    /// entry.
+    /// The value of [`State::slot`] `c`.
     #[inline(always)]
-    fn zip_with(&self, other: &Self, f: impl Fn(Lanes<W>, Lanes<W>) -> Lanes<W>) -> Self {
-        let mut out = State::zero();
-        for i in 0..N {
-            out.x[i] = f(self.x[i], other.x[i]);
-            out.xm[i] = f(self.xm[i], other.xm[i]);
+    fn get(&self, c: usize) -> Lanes<W> {
+        if c < N {
+            self.x[c]
+        } else if c < 2 * N {
+            self.xm[c - N]
+        } else if c < 2 * N + M {
+            self.theta[c - 2 * N]
+        } else {
+            self.gamma.entries()[c - 2 * N - M]
         }
-        for i in 0..M {
-            out.theta[i] = f(self.theta[i], other.theta[i]);
-        }
-        out.gamma = self.gamma.zip_with(&other.gamma, f);
-        out
     }
 
     #[inline(always)]
@@ -86,10 +95,16 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> State<W, N,
 
     #[inline(always)]
     fn all_finite(&self) -> Mask<W> {
-        // Plain loops: through an iterator's closure, the compiler left the checks calls,
-        // outside the kernel's instruction set.
+        // A loop an array, which the compiler unrolls: over chained iterators it kept a loop
+        // with a branch an entry, 180 instructions a check.
         let mut ok = Mask::splat(true);
-        for v in self.x.iter().chain(&self.xm).chain(&self.theta) {
+        for v in &self.x {
+            ok = ok.and(v.is_finite());
+        }
+        for v in &self.xm {
+            ok = ok.and(v.is_finite());
+        }
+        for v in &self.theta {
             ok = ok.and(v.is_finite());
         }
         for v in self.gamma.entries() {
@@ -265,32 +280,39 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         }
     }
 
-    /// The closed loop's right-hand side, as [`crate::sim::dynamics`] has it.
+    /// The closed loop's right-hand side at `y`, as [`crate::sim::dynamics`] has it, handed
+    /// to `out` entry by entry ([`State::slot`]'s order) as soon as each is known, so that a
+    /// stage of RK4 can sum it into its points without a state of derivatives in between.
     #[inline(always)]
     fn derivative<const G: usize>(
         &self,
         y: &State<W, N, M, G>,
         r: Lanes<W>,
         held: &Held<W, N, M>,
-    ) -> State<W, N, M, G> {
-        let mut d = State::zero();
+        out: &mut impl Sink<W>,
+    ) {
+        let zero = Lanes::splat(0.0);
         let phi_true = self.basis(&y.x);
         let mut up = held.u_plant;
         for j in 0..M {
             up = held.theta_star[j].mul_add(phi_true[j], up);
         }
         for i in 0..N {
-            let mut dx = Lanes::splat(0.0);
-            let mut dxm = Lanes::splat(0.0);
+            let mut dx = zero;
+            let mut dxm = zero;
             for j in 0..N {
                 dx = y.x[j].mul_add(Lanes::splat(self.a[i][j]), dx);
                 dxm = y.xm[j].mul_add(Lanes::splat(self.am[i][j]), dxm);
             }
-            d.x[i] = up.mul_add(Lanes::splat(self.b[i]), dx);
-            d.xm[i] = r.mul_add(Lanes::splat(self.bm0[i]), dxm);
+            out.put(i, up.mul_add(Lanes::splat(self.b[i]), dx));
+            out.put(N + i, r.mul_add(Lanes::splat(self.bm0[i]), dxm));
         }
+        let (theta_at, gamma_at) = (2 * N, 2 * N + M);
         if !L::ADAPTS {
-            return d;
+            for c in theta_at..State::<W, N, M, G>::SLOTS {
+                out.put(c, zero);
+            }
+            return;
         }
         let mut x_meas = y.x;
         if self.noisy {
@@ -306,33 +328,43 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         let at = self.tracking(y, &x_meas, &phi);
         let g = L::signal(&self.params, &at, 0);
         let leakage = L::LEAKS.then(|| L::leakage(&self.params, &at));
-        let mut gphi = [Lanes::splat(0.0); M];
+        let mut gphi = [zero; M];
         gamma_times(y.gamma_at(), &phi, &mut gphi);
         let scale = normalization::factor(self.normalization_r, &phi);
         for i in 0..M {
-            d.theta[i] = -(scale * gphi[i] * g);
-        }
-        if let Some(c) = leakage {
-            let k = -(scale * c);
-            for i in 0..M {
-                let mut gt = Lanes::splat(0.0);
+            let mut d = -(scale * gphi[i] * g);
+            if let Some(c) = leakage {
+                let k = -(scale * c);
+                let mut gt = zero;
                 for j in 0..M {
                     gt = y.gamma.at(i, j).mul_add(y.theta[j], gt);
                 }
-                d.theta[i] = k.mul_add(gt, d.theta[i]);
+                d = k.mul_add(gt, d);
             }
+            out.put(theta_at + i, d);
         }
-        if let Some(cov) = self.covariance {
-            let weight = cov.weight(&phi);
-            for i in 0..M {
-                for j in i..M {
-                    let v =
-                        cov.gamma_dot(held.gamma_rate, weight, y.gamma.at(i, j), gphi[i], gphi[j]);
-                    d.gamma.set(i, j, v);
+        match self.covariance {
+            Some(cov) => {
+                let weight = cov.weight(&phi);
+                for i in 0..M {
+                    for j in i..M {
+                        let v = cov.gamma_dot(
+                            held.gamma_rate,
+                            weight,
+                            y.gamma.at(i, j),
+                            gphi[i],
+                            gphi[j],
+                        );
+                        out.put(gamma_at + Sym::<W, M, G>::entry_of(i, j), v);
+                    }
+                }
+            }
+            None => {
+                for k in 0..G {
+                    out.put(gamma_at + k, zero);
                 }
             }
         }
-        d
     }
 
     /// The twin's distance from the loop: sqrt(δxᵀ P δx + ‖δΘ‖² / γ0) (x alone without a law).
@@ -412,7 +444,89 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
     }
 }
 
-/// One RK4 (or Euler) step of `h` per lane, the command at its stages given.
+/// Where a stage of the integrator puts the derivative, entry by entry ([`State::slot`]'s
+/// order). Each is a type with an always-inlined method, not a closure: a closure called once
+/// an entry was left a call of its own, its intrinsics calls too.
+trait Sink<const W: usize> {
+    fn put(&mut self, c: usize, k: Lanes<W>);
+}
+
+/// y + h k, into y (Euler, from a copy of y's start).
+struct Advance<'a, const W: usize, const N: usize, const M: usize, const G: usize> {
+    y: &'a mut State<W, N, M, G>,
+    h: Lanes<W>,
+}
+
+impl<const W: usize, const N: usize, const M: usize, const G: usize> Sink<W>
+    for Advance<'_, W, N, M, G>
+{
+    #[inline(always)]
+    fn put(&mut self, c: usize, k: Lanes<W>) {
+        let v = self.y.slot(c);
+        *v = self.h.mul_add(k, *v);
+    }
+}
+
+/// k kept, and the next stage's point y + h k.
+struct Keep<'a, const W: usize, const N: usize, const M: usize, const G: usize> {
+    y: &'a State<W, N, M, G>,
+    h: Lanes<W>,
+    k: &'a mut State<W, N, M, G>,
+    point: &'a mut State<W, N, M, G>,
+}
+
+impl<const W: usize, const N: usize, const M: usize, const G: usize> Sink<W>
+    for Keep<'_, W, N, M, G>
+{
+    #[inline(always)]
+    fn put(&mut self, c: usize, k: Lanes<W>) {
+        *self.k.slot(c) = k;
+        *self.point.slot(c) = self.h.mul_add(k, self.y.get(c));
+    }
+}
+
+/// k3: k1 becomes k1 + 2 (k2 + k3), and the last stage's point is y + h k3.
+struct Third<'a, const W: usize, const N: usize, const M: usize, const G: usize> {
+    y: &'a State<W, N, M, G>,
+    h: Lanes<W>,
+    k1: &'a mut State<W, N, M, G>,
+    k2: &'a State<W, N, M, G>,
+    point: &'a mut State<W, N, M, G>,
+}
+
+impl<const W: usize, const N: usize, const M: usize, const G: usize> Sink<W>
+    for Third<'_, W, N, M, G>
+{
+    #[inline(always)]
+    fn put(&mut self, c: usize, k: Lanes<W>) {
+        let k1 = self.k1.slot(c);
+        *k1 = Lanes::splat(2.0).mul_add(self.k2.get(c) + k, *k1);
+        *self.point.slot(c) = self.h.mul_add(k, self.y.get(c));
+    }
+}
+
+/// k4: y + h/6 (k1 + 2 (k2 + k3) + k4), into y.
+struct Last<'a, const W: usize, const N: usize, const M: usize, const G: usize> {
+    y: &'a mut State<W, N, M, G>,
+    sixth: Lanes<W>,
+    sum: &'a State<W, N, M, G>,
+}
+
+impl<const W: usize, const N: usize, const M: usize, const G: usize> Sink<W>
+    for Last<'_, W, N, M, G>
+{
+    #[inline(always)]
+    fn put(&mut self, c: usize, k: Lanes<W>) {
+        let total = self.sum.get(c) + k;
+        let v = self.y.slot(c);
+        *v = self.sixth.mul_add(total, *v);
+    }
+}
+
+/// One RK4 (or Euler) step of `h` per lane, the command at its stages given. Each stage's
+/// derivative goes straight into the sums it is needed in (the next stage's point, and
+/// k1 + 2 (k2 + k3) before k4 is flown): the same operations as the scalar integrator's,
+/// without a state of derivatives stored and loaded again in between.
 #[inline(always)]
 fn integrate<const W: usize, const N: usize, const M: usize, const G: usize, L: AdaptiveLaw>(
     lp: &Loop<W, N, M, L>,
@@ -422,24 +536,51 @@ fn integrate<const W: usize, const N: usize, const M: usize, const G: usize, L: 
     h: Lanes<W>,
     held: &Held<W, N, M>,
 ) {
-    let k1 = lp.derivative(y, r[0], held);
     if !rk4 {
-        *y = y.plus(h, &k1);
+        let start = *y;
+        lp.derivative(&start, r[0], held, &mut Advance { y, h });
         return;
     }
     let half = h * 0.5;
-    let k2 = lp.derivative(&y.plus(half, &k1), r[1], held);
-    let k3 = lp.derivative(&y.plus(half, &k2), r[1], held);
-    // k1 + 2 (k2 + k3) before k4 is flown, so that k1, k2 and k3 need not be kept through it;
-    // the same operations as the scalar integrator's.
-    let two = Lanes::splat(2.0);
-    let total = k2
-        .zip_with(&k3, |a, b| a + b)
-        .zip_with(&k1, |a, b| two.mul_add(a, b));
-    let k4 = lp.derivative(&y.plus(h, &k3), r[2], held);
-    let total = total.zip_with(&k4, |a, b| a + b);
+    let zero = State::<W, N, M, G>::zero();
+    let (mut k1, mut k2, mut p, mut q) = (zero, zero, zero, zero);
+    let (k1, k2, p, q) = (&mut k1, &mut k2, &mut p, &mut q);
+    lp.derivative(
+        y,
+        r[0],
+        held,
+        &mut Keep {
+            y,
+            h: half,
+            k: k1,
+            point: p,
+        },
+    );
+    lp.derivative(
+        p,
+        r[1],
+        held,
+        &mut Keep {
+            y,
+            h: half,
+            k: k2,
+            point: q,
+        },
+    );
+    lp.derivative(
+        q,
+        r[1],
+        held,
+        &mut Third {
+            y,
+            h,
+            k1,
+            k2,
+            point: p,
+        },
+    );
     let sixth = h * (1.0 / 6.0);
-    y.for_each_with(&total, |o, k| *o = sixth.mul_add(*k, *o));
+    lp.derivative(p, r[2], held, &mut Last { y, sixth, sum: k1 });
 }
 
 /// The input delay lines of a block: a ring of past controls (its length a power of two)

@@ -417,12 +417,6 @@ impl<const W: usize, const M: usize, const G: usize> Sym<W, M, G> {
         self.0[Self::index(i, j)]
     }
 
-    /// Sets entries (i, j) and (j, i).
-    #[inline(always)]
-    pub fn set(&mut self, i: usize, j: usize, v: Lanes<W>) {
-        self.0[Self::index(i, j)] = v;
-    }
-
     /// Calls `f` on each kept entry.
     #[inline(always)]
     pub fn for_each(&mut self, mut f: impl FnMut(&mut Lanes<W>)) {
@@ -431,20 +425,22 @@ impl<const W: usize, const M: usize, const G: usize> Sym<W, M, G> {
         }
     }
 
+    /// Kept entry k, counted row by row along the upper triangle.
+    #[inline(always)]
+    pub fn entry(&mut self, k: usize) -> &mut Lanes<W> {
+        &mut self.0[k]
+    }
+
+    /// Where entry (i, j) is kept, as [`Sym::entry`] counts.
+    #[inline(always)]
+    pub const fn entry_of(i: usize, j: usize) -> usize {
+        Self::index(i, j)
+    }
+
     /// The kept entries.
     #[inline(always)]
     pub fn entries(&self) -> &[Lanes<W>; G] {
         &self.0
-    }
-
-    /// f of each kept entry and the same entry of `other`.
-    #[inline(always)]
-    pub fn zip_with(&self, other: &Self, f: impl Fn(Lanes<W>, Lanes<W>) -> Lanes<W>) -> Self {
-        let mut out = Sym([Lanes::splat(0.0); G]);
-        for k in 0..Self::LEN {
-            out.0[k] = f(self.0[k], other.0[k]);
-        }
-        out
     }
 
     /// Calls `f` on each kept entry and the same entry of `other`.
@@ -601,7 +597,7 @@ mod tests {
             seen.into_iter().collect::<Vec<_>>(),
             (0..10).collect::<Vec<_>>()
         );
-        s.set(2, 1, Lanes::splat(3.0));
+        *s.entry(Sym::<2, 4, 10>::entry_of(2, 1)) = Lanes::splat(3.0);
         assert_eq!(s.at(1, 2), Lanes::splat(3.0));
         // ‖I + 3 (e1 e2ᵀ + e2 e1ᵀ)‖² = 4 + 2 · 9.
         assert_eq!(
