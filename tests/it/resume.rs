@@ -107,6 +107,25 @@ fn kill_then_resume(file: &Path, out: &Path, after_ms: u64, reference: &Path) {
     assert_same_run(out, reference);
 }
 
+/// Waits until the run in `out` has written its first part (so that a signal then lands in
+/// the middle of the run on a machine of any speed), or has ended.
+fn wait_for_first_part(child: &mut Child, out: &Path) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    let written = || {
+        std::fs::read_dir(out.join("runs")).is_ok_and(|d| {
+            d.flatten()
+                .any(|e| e.path().extension().is_some_and(|x| x == "parquet"))
+        })
+    };
+    while !written() && child.try_wait().unwrap().is_none() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no part written in 120 s"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// Every row of the run in `dir` but its run id, in scenario and controller order: the files
 /// a glob of `runs/*.parquet` finds, as a reader of a partial directory would take them.
 fn rows(dir: &Path) -> RecordBatch {
@@ -205,8 +224,8 @@ fn sigint_and_sigterm_keep_the_runs_flown_and_say_how_to_resume() {
     run_ok(&file, &reference, &["--threads", "1"]);
     for (name, code) in [("INT", 130), ("TERM", 143)] {
         let out = tmp.path().join(format!("sig{name}"));
-        let child = start(&file, &out, &["--quiet"]);
-        std::thread::sleep(Duration::from_millis(700));
+        let mut child = start(&file, &out, &["--quiet"]);
+        wait_for_first_part(&mut child, &out);
         signal(&child, name);
         let o = child.wait_with_output().unwrap();
         let stderr = String::from_utf8_lossy(&o.stderr);
