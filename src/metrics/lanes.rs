@@ -1,18 +1,17 @@
 //! The [`Recorder`] of every lane of a kernel block at once: the same sums, peaks and
-//! filters in the same order of operations, kept in lanes and masked to the lanes that fly,
-//! then handed lane by lane to a scalar recorder to finish.
+//! filters in the same order of operations, kept in lanes, then handed lane by lane to a
+//! scalar recorder to finish.
+//!
+//! The sums and peaks are taken in every lane, unmasked: a lane that stops has its totals
+//! handed to its scalar recorder at the next sample, before that sample is taken, and what its
+//! lane holds after is never read. (Kept masked, each sum was a blend stored back, which the
+//! compiler makes a masked store: slow on AMD's cores, a fifth of the kernel's time on Zen 2.)
 
 use super::{HighPass, Recorder};
 use crate::sim::kernel::{Block, Lanes, Mask, Sym, Watch, send_samples};
 use crate::sim::{Flight, Flown, Observer, SimConfig};
 
 use super::RunMetrics;
-
-/// `new` in the lanes of `m`, `*old` elsewhere.
-#[inline(always)]
-fn keep<const W: usize>(old: &mut Lanes<W>, m: Mask<W>, new: Lanes<W>) {
-    *old = Lanes::select(m, new, *old);
-}
 
 /// [`HighPass`] in lanes: one filter, W signals.
 #[derive(Clone, Copy)]
@@ -39,21 +38,15 @@ impl<const W: usize> HighPassLanes<W> {
     }
 
     #[inline(always)]
-    fn push(&mut self, m: Mask<W>, x: Lanes<W>) {
+    fn push(&mut self, x: Lanes<W>) {
         let s = |c: f64| Lanes::splat(c);
         let y = s(self.b[0]) * x + s(self.b[1]) * self.x[0] + s(self.b[2]) * self.x[1]
             - s(self.a[0]) * self.y[0]
             - s(self.a[1]) * self.y[1];
-        let x1 = self.x[0];
-        let y1 = self.y[0];
-        keep(&mut self.x[0], m, x);
-        keep(&mut self.x[1], m, x1);
-        keep(&mut self.y[0], m, y);
-        keep(&mut self.y[1], m, y1);
-        let new = self.energy_in + x * x;
-        keep(&mut self.energy_in, m, new);
-        let new = self.energy_out + y * y;
-        keep(&mut self.energy_out, m, new);
+        self.x = [x, self.x[0]];
+        self.y = [y, self.y[0]];
+        self.energy_in += x * x;
+        self.energy_out += y * y;
     }
 
     /// Lane `i`'s energies into the scalar filter `f`.
@@ -82,6 +75,8 @@ pub struct LaneRecorder<'o, const W: usize, const N: usize, const M: usize, cons
     observers: Vec<&'o mut dyn Observer>,
     /// One scalar recorder a lane: its settings going in, its totals coming out.
     lanes: Vec<Recorder>,
+    /// The lanes whose totals are still taken (the others were handed over).
+    flying: Mask<W>,
     tracked: usize,
     rate: usize,
     windows_from: [f64; 2],
@@ -135,6 +130,7 @@ impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
         let empty = (Lanes::splat(f64::INFINITY), Lanes::splat(f64::NEG_INFINITY));
         LaneRecorder {
             observers,
+            flying: Mask::first(lanes.len()),
             tracked: first.tracked,
             rate: first.rate,
             windows_from: [3.0 * fifth, 4.0 * fifth],
@@ -183,12 +179,23 @@ impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
 
     /// The metrics of each lane, given how its flight ended.
     pub fn finish(mut self, flown: &[Flown]) -> Vec<RunMetrics> {
-        for i in 0..self.lanes.len() {
-            self.close_segment(i);
-        }
+        self.hand_over(self.flying);
         let mut out = Vec::with_capacity(self.lanes.len());
-        let lanes = std::mem::take(&mut self.lanes);
-        for (i, (mut r, flown)) in lanes.into_iter().zip(flown).enumerate() {
+        for (r, flown) in std::mem::take(&mut self.lanes).into_iter().zip(flown) {
+            out.push(r.finish(flown));
+        }
+        out
+    }
+
+    /// The totals of the lanes of `m` into their scalar recorders, which have them from now.
+    #[cold]
+    fn hand_over(&mut self, m: Mask<W>) {
+        for i in 0..self.lanes.len() {
+            if !m.get(i) {
+                continue;
+            }
+            self.close_segment(i);
+            let r = &mut self.lanes[i];
             r.ise = self.ise.0[i];
             r.e2 = self.e2.0[i];
             r.max_abs_e = self.max_abs_e.0[i];
@@ -216,9 +223,8 @@ impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
                 .collect();
             let scale = self.gamma_scale.0[i];
             r.gamma = r.gamma_raw.iter().map(|g| g * scale).collect();
-            out.push(r.finish(flown));
         }
-        out
+        self.flying = self.flying.and(m.negate());
     }
 }
 
@@ -227,7 +233,10 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> Watch<W, N,
 {
     #[inline(always)]
     fn observe(&mut self, b: &Block<'_, W, N, M, G>) {
-        let on = b.active;
+        let stopped = self.flying.and(b.active.negate());
+        if stopped.any() {
+            self.hand_over(stopped);
+        }
         // A loop, not `std::array::from_fn`: the compiler left that a call, outside the
         // kernel's instruction set, and each subtraction in it a call too.
         let mut e = [Lanes::splat(0.0); N];
@@ -243,38 +252,29 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> Watch<W, N,
         if let Some(t_last) = self.last_t {
             let h = b.t - t_last;
             let half_h = Lanes::splat(0.5 * h);
-            let new = self.ise + half_h * (self.last_theta_error2 + theta_error2);
-            keep(&mut self.ise, on, new);
-            let new = self.e2 + half_h * (self.last_e2 + e2);
-            keep(&mut self.e2, on, new);
+            self.ise += half_h * (self.last_theta_error2 + theta_error2);
+            self.e2 += half_h * (self.last_e2 + e2);
             let du = (b.u - self.last_u).abs() / Lanes::splat(h);
-            let new = self.max_abs_du.max(du);
-            keep(&mut self.max_abs_du, on, new);
+            self.max_abs_du = self.max_abs_du.max(du);
         }
         self.last_t = Some(b.t);
-        keep(&mut self.last_theta_error2, on, theta_error2);
-        keep(&mut self.last_e2, on, e2);
-        keep(&mut self.last_u, on, b.u);
-        let mut max_e = self.max_abs_e;
+        self.last_theta_error2 = theta_error2;
+        self.last_e2 = e2;
+        self.last_u = b.u;
         for v in &e {
-            max_e = max_e.max(v.abs());
+            self.max_abs_e = self.max_abs_e.max(v.abs());
         }
-        keep(&mut self.max_abs_e, on, max_e);
-        let new = self.max_abs_theta_error.max(theta_error.abs());
-        keep(&mut self.max_abs_theta_error, on, new);
+        self.max_abs_theta_error = self.max_abs_theta_error.max(theta_error.abs());
         let q = b.x[self.rate];
-        let new = self.max_abs_q.max(q.abs());
-        keep(&mut self.max_abs_q, on, new);
-        let new = self.max_abs_u.max(b.u.abs());
-        keep(&mut self.max_abs_u, on, new);
+        self.max_abs_q = self.max_abs_q.max(q.abs());
+        self.max_abs_u = self.max_abs_u.max(b.u.abs());
         let mut xm2 = b.xm[0] * b.xm[0];
         for v in &b.xm[1..] {
             xm2 += *v * *v;
         }
-        let new = self.max_xm_norm.max(xm2.sqrt());
-        keep(&mut self.max_xm_norm, on, new);
-        self.hf_q.push(on, q);
-        self.hf_u.push(on, b.u);
+        self.max_xm_norm = self.max_xm_norm.max(xm2.sqrt());
+        self.hf_q.push(q);
+        self.hf_u.push(b.u);
         self.observe_verdict(b, e[self.tracked], e[self.rate]);
 
         let window = if b.t >= self.windows_from[1] {
@@ -287,21 +287,17 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> Watch<W, N,
         if let Some(w) = window {
             self.windows_seen[w] = true;
             for ((lo, hi), v) in self.windows[w].iter_mut().zip(&e) {
-                keep(lo, on, lo.min(*v));
-                keep(hi, on, hi.max(*v));
+                *lo = lo.min(*v);
+                *hi = hi.max(*v);
             }
             if w == 1 {
-                let new = self.ultimate_bound.max(e2.sqrt());
-                keep(&mut self.ultimate_bound, on, new);
+                self.ultimate_bound = self.ultimate_bound.max(e2.sqrt());
             }
         }
-        for j in 0..M {
-            keep(&mut self.theta[j], on, b.theta[j]);
-            keep(&mut self.theta_star[j], on, b.theta_star[j]);
-        }
-        self.gamma
-            .for_each_with(b.gamma, |g, new| keep(g, on, *new));
-        keep(&mut self.gamma_scale, on, b.gamma_scale);
+        self.theta = *b.theta;
+        self.theta_star = *b.theta_star;
+        self.gamma = *b.gamma;
+        self.gamma_scale = b.gamma_scale;
         if !self.observers.is_empty() {
             send_samples(b, &mut self.observers);
         }
@@ -326,9 +322,6 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> LaneRecorde
         let same = segment
             .equals(p.segment)
             .and(b.twin_log_scale.equals(p.log_scale));
-        let grow = inside.and(same);
-        let new = p.best_ratio.max(b.twin_ratio);
-        keep(&mut p.best_ratio, grow, new);
         let fresh = inside.and(same.negate());
         if fresh.any() {
             for i in 0..self.lanes.len() {
@@ -341,6 +334,9 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> LaneRecorde
                 }
             }
         }
+        // Every lane: those outside the window open a segment when they enter it.
+        let p = &mut self.peaks;
+        p.best_ratio = p.best_ratio.max(b.twin_ratio);
         for (i, r) in self.lanes.iter_mut().enumerate() {
             if inside.get(i) {
                 r.verdict.keep(b.t, tracked.0[i], rate.0[i]);

@@ -5,7 +5,7 @@
 use adaptmc::law::{
     Controller, Covariance, EMod, Gain, GainUpdate, Law, Mrac, NoAdaptation, Ocm, Reset, SigmaMod,
 };
-use adaptmc::metrics::{RunMetrics, measure_all, measure_scalar};
+use adaptmc::metrics::{Outcome, RunMetrics, measure_all, measure_scalar};
 use adaptmc::model::{Basis, Model, Plant};
 use adaptmc::sim::{
     Actuator, Command, Flight, Integrator, SensorNoise, SimConfig, UncertaintyChange,
@@ -210,6 +210,17 @@ fn the_kernel_flies_what_the_scalar_simulator_flies() {
     let flights = scenarios(duration);
     assert!(flights.iter().any(|f| f.model.plant.m() == 4));
     let batched = measure_all(&flights, &config);
+    // Runs that stop while the others of their block fly on: the block's recorder hands a
+    // stopped lane's totals over at its stop, and takes its sums unmasked after.
+    let stopped = |o: Outcome| batched.iter().filter(|m| m.outcome == o).count();
+    let stops = [
+        Outcome::Diverged,
+        Outcome::NonFinite,
+        Outcome::IntegratorLimit,
+    ]
+    .map(stopped);
+    eprintln!("stops (diverged, non-finite, integrator limit): {stops:?}");
+    assert!(stops.iter().all(|n| *n >= 3), "stops {stops:?}");
     // The oracle's runs on every core: they are most of this suite's time.
     let wrong: Vec<String> = flights
         .par_iter()
