@@ -3,8 +3,9 @@
 //! fixed-size state (N states, M basis functions, one input) held as structure of arrays.
 //!
 //! Everything a lane owns is a lane of a vector: its delay, Θ*, command, noise, actuator
-//! limits, law and gain parameters, its sub-step count and projection. A lane that stops is
-//! masked: its state is frozen and its outcome kept.
+//! limits, law and gain parameters, its sub-step count and projection. A lane that stops has
+//! its outcome kept; its state flies on with the block, unread (masked out of every decision
+//! and sum).
 
 // Matrix-vector products over fixed sizes read best with their indices.
 #![allow(clippy::needless_range_loop)]
@@ -1086,11 +1087,12 @@ pub fn fly<
             u_plant: twin.u_plant,
             ..held_p
         };
-        // Lanes done with their sub-steps, or stopped, keep their state: copied only where
-        // some lane does, so that a block flying whole keeps fewer states in memory.
-        let masked = !(active.all() && most == 1);
+        // Lanes done with their sub-steps keep their state: copied only where some lane flies
+        // more than one, so that a block flying whole keeps fewer states in memory. (Kept by
+        // a blend stored back, which the compiler makes a masked store, slow on AMD's cores.)
+        let masked = most > 1;
         for s in 0..most {
-            let on = active.and(Lanes::splat(f64::from(s)).lt(substeps));
+            let on = Lanes::splat(f64::from(s)).lt(substeps);
             let ts = tl + h * f64::from(s);
             let rs = cmd.stages(ts, h);
             let before = masked.then_some((primary.y, twin.y));

@@ -365,13 +365,6 @@ impl<const W: usize> Mask<W> {
         // Without the early exit of `Iterator::any`, a reduction the compiler vectorizes.
         self.0.iter().fold(0, |a, b| a | *b) != 0
     }
-
-    #[inline(always)]
-    pub fn all(self) -> bool {
-        avx2!(W, _mm256_movemask_pd(vm(self)) == 0b1111);
-        avx512!(W, k(self) == 0xff);
-        self.0.iter().fold(u64::MAX, |a, b| a & *b) != 0
-    }
 }
 
 /// A symmetric M × M matrix of lanes (the gain Γ, M ≤ 4): only its upper triangle is kept
@@ -618,7 +611,7 @@ mod tests {
         let m = a.gt(Lanes::splat(0.0));
         assert_eq!([m.get(0), m.get(1)], [true, false]);
         assert_eq!(Lanes::select(m, a, -a).0, [1.0, 2.0]);
-        assert!(m.any() && !m.all() && !m.and(m.negate()).any());
+        assert!(m.any() && !m.and(m.negate()).any());
     }
 
     /// Blocks of 4 lanes run AVX2 instructions; every operation must give what the lane loop
@@ -754,7 +747,6 @@ mod tests {
                     }
                     let bits: [bool; W] = std::array::from_fn(|i| got.get(i));
                     assert_eq!(got.any(), bits.iter().any(|b| *b), "{name}: any");
-                    assert_eq!(got.all(), bits.iter().all(|b| *b), "{name}: all");
                     let n = got.negate();
                     assert!((0..W).all(|i| n.get(i) != got.get(i)), "{name}: negate");
                     let (and, or) = (got.and(m), got.or(m));
