@@ -7,14 +7,24 @@
 # twin) of each line of the loop, or, given a line as block.rs:LINE, of the calls inside it.
 # (The source shown beside a line is the working tree's: build the binary from it.)
 #
-#     scripts/kernel-lines.sh [BINARY] [block.rs:LINE ...]
+# With --time, the same table from time instead: `perf record -e cpu-clock` samples the kernel
+# flying the bench campaign cut to 64 scenarios (40 s each) on one thread, without valgrind,
+# and each line gets its share of the kernel's samples. Counts say what the kernel executes;
+# time also says what stalls (an instruction slow on this core counts once in the counts).
+#
+#     scripts/kernel-lines.sh [--time] [BINARY] [block.rs:LINE ...]
 #
 # BINARY must have line tables; by default one is built into target/lines (a full build,
 # about 10 minutes):
 #     CARGO_PROFILE_RELEASE_DEBUG=line-tables-only cargo build --release --target-dir target/lines
-# Needs valgrind (Debian's package valgrind) and addr2line (binutils).
+# Needs valgrind (Debian's package valgrind), or perf for --time, and addr2line (binutils).
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
+mode=counts
+if [[ ${1:-} == --time ]]; then
+    mode=time
+    shift
+fi
 bin=${1:-}
 if [[ -z $bin || $bin == block.rs:* ]]; then
     bin=$here/../target/lines/release/adaptmc
@@ -27,35 +37,66 @@ fi
     echo "$0: no adaptmc binary at $bin" >&2
     exit 2
 }
-for tool in valgrind addr2line; do
+profiler=valgrind
+[[ $mode == time ]] && profiler=perf
+for tool in $profiler addr2line; do
     command -v $tool >/dev/null || {
-        echo "$0: $tool not found; install it (apt-get install valgrind binutils)" >&2
+        echo "$0: $tool not found; install it (apt-get install valgrind linux-perf binutils)" >&2
         exit 2
     }
 done
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 samples=8 duration=10
+[[ $mode == time ]] && samples=64 duration=40
 sed -e "s/^samples = .*/samples = $samples/" -e "s/^duration_s = .*/duration_s = $duration.0/" \
     "$here/../campaigns/bench.toml" >"$work/small.toml"
-RAYON_NUM_THREADS=1 valgrind --tool=callgrind --cache-sim=yes --dump-instr=yes \
-    --compress-pos=no --compress-strings=no --callgrind-out-file="$work/cg.out" \
-    "$bin" run "$work/small.toml" --out "$work/run" >/dev/null 2>"$work/valgrind.log" || {
-    echo "$0: $bin failed under valgrind:" >&2
-    tail -5 "$work/valgrind.log" >&2
-    exit 1
-}
+if [[ $mode == time ]]; then
+    RAYON_NUM_THREADS=1 perf record -q -e cpu-clock -F 10000 -o "$work/perf.data" \
+        "$bin" run "$work/small.toml" --out "$work/run" >/dev/null 2>"$work/perf.log" || {
+        echo "$0: $bin failed under perf:" >&2
+        tail -5 "$work/perf.log" >&2
+        exit 1
+    }
+    # Each sample as an address of the binary: its executable mapping's start and offset,
+    # and the executable segment's address less its offset.
+    perf script -i "$work/perf.data" --show-mmap-events -F ip,sym 2>/dev/null >"$work/samples"
+    readelf -lW "$bin" | awk '$1 == "LOAD" && / E / {print $2, $3}' >"$work/segment"
+else
+    RAYON_NUM_THREADS=1 valgrind --tool=callgrind --cache-sim=yes --dump-instr=yes \
+        --compress-pos=no --compress-strings=no --callgrind-out-file="$work/cg.out" \
+        "$bin" run "$work/small.toml" --out "$work/run" >/dev/null 2>"$work/valgrind.log" || {
+        echo "$0: $bin failed under valgrind:" >&2
+        tail -5 "$work/valgrind.log" >&2
+        exit 1
+    }
+fi
 # Block-steps: 2 blocks of 4 lanes, 1,000 steps a second.
-python3 - "$work/cg.out" "$bin" $((samples / 4 * duration * 1000)) "$here/../src/sim/kernel/block.rs" "$@" <<'EOF'
-import collections, subprocess, sys
+python3 - "$work" "$mode" "$bin" $((samples / 4 * duration * 1000)) "$here/../src/sim/kernel/block.rs" "$@" <<'EOF'
+import collections, re, subprocess, sys
 
-out_file, binary, block_steps, source = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
-targets = sys.argv[5:]
+work, mode, binary, block_steps, source = sys.argv[1:6]
+block_steps = int(block_steps)
+targets = sys.argv[6:]
 source = open(source).read().splitlines()
 events = None
 cost = collections.defaultdict(lambda: [0, 0, 0])
 in_kernel = skip = False
-for line in open(out_file):
+if mode == "time":
+    offset, vaddr = (int(v, 16) for v in open(f"{work}/segment").read().split())
+    start = pgoff = None
+    for line in open(f"{work}/samples"):
+        m = re.search(r"MMAP2? .*\[(0x[0-9a-f]+)\((0x[0-9a-f]+)\) @ (0x[0-9a-f]+) .*r-xp (\S+)", line)
+        if m and m.group(4).endswith("/" + binary.rsplit("/", 1)[-1]):
+            start, pgoff = int(m.group(1), 16), int(m.group(3), 16)
+        elif start is not None and "kernel::run_avx2" in line:
+            ip = int(line.split()[0], 16)
+            cost[ip - start + pgoff + vaddr - offset][0] += 1
+    total = sum(c[0] for c in cost.values())
+    if total == 0:
+        sys.exit(f"no samples in the kernel's AVX2 form: does {binary} fly it here?")
+    block_steps = total / 100  # shares in per cent
+for line in open(f"{work}/cg.out") if mode == "counts" else []:
     if line.startswith("events:"):
         events = line.split()[1:]
         want = [events.index(e) for e in ("Ir", "Dr", "Dw")]
@@ -103,14 +144,21 @@ def table(target):
         for k in range(3):
             rows[key][k] += c[k]
     total = [sum(r[k] for r in rows.values()) / block_steps for k in range(3)]
-    print(f"{target or 'the kernel'}: per block-step {total[0]:.0f} instructions, "
-          f"{total[1]:.0f} loads, {total[2]:.0f} stores")
-    print(f"  {'instr':>7s} {'loads':>7s} {'stores':>7s}  where")
+    if mode == "time":
+        print(f"{target or 'the kernel'}: {total[0]:.1f} % of the kernel's time")
+        print(f"  {'time %':>7s}  where")
+    else:
+        print(f"{target or 'the kernel'}: per block-step {total[0]:.0f} instructions, "
+              f"{total[1]:.0f} loads, {total[2]:.0f} stores")
+        print(f"  {'instr':>7s} {'loads':>7s} {'stores':>7s}  where")
     for key, r in sorted(rows.items(), key=lambda kv: -kv[1][0])[:25]:
         text = ""
         if target is None and key.startswith("block.rs:") and key[9:].isdigit():
             text = "  " + source[int(key[9:]) - 1].strip()[:60]
-        print(f"  {r[0] / block_steps:7.0f} {r[1] / block_steps:7.0f} {r[2] / block_steps:7.0f}  {key}{text}")
+        if mode == "time":
+            print(f"  {r[0] / block_steps:7.1f}  {key}{text}")
+        else:
+            print(f"  {r[0] / block_steps:7.0f} {r[1] / block_steps:7.0f} {r[2] / block_steps:7.0f}  {key}{text}")
 
 for t in targets or [None]:
     table(t)
