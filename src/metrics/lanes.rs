@@ -194,6 +194,9 @@ impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
             if !m.get(i) {
                 continue;
             }
+            // Lane by lane: this cold path is compiled outside the kernel's instruction set,
+            // where a mask operation would be an intrinsic left as a call.
+            self.flying.set(i, false);
             self.close_segment(i);
             let r = &mut self.lanes[i];
             r.ise = self.ise.0[i];
@@ -224,7 +227,6 @@ impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
             let scale = self.gamma_scale.0[i];
             r.gamma = r.gamma_raw.iter().map(|g| g * scale).collect();
         }
-        self.flying = self.flying.and(m.negate());
     }
 }
 
