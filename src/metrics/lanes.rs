@@ -5,7 +5,7 @@
 //! The sums and peaks are taken in every lane, unmasked: a lane that stops has its totals
 //! handed to its scalar recorder at the next sample, before that sample is taken, and what its
 //! lane holds after is never read. (Kept masked, each sum was a blend stored back, which the
-//! compiler makes a masked store: slow on AMD's cores, a fifth of the kernel's time on Zen 2.)
+//! compiler makes a masked store: slow on AMD's cores, about a tenth of the kernel's time on Zen 2.)
 
 use super::{HighPass, Recorder};
 use crate::sim::kernel::{Block, Lanes, Mask, Sym, Watch, send_samples};
