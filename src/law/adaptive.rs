@@ -19,7 +19,8 @@ pub const MAX_PARAMS: usize = 4;
 
 /// The numbers a law and a gain adjustment compute with: `f64` in the scalar simulator, a
 /// block's lanes in the kernel. Only operations that round the same in both (IEEE
-/// operations, no fused multiply-add), so that both paths get the same bits from them.
+/// operations, and the fused multiply-add, rounded once in both: an FMA instruction in the
+/// kernel, `f64::mul_add` in the scalar simulator), so that both paths get the same bits.
 pub trait Real:
     Copy
     + Add<Output = Self>
@@ -36,6 +37,8 @@ pub trait Real:
     fn splat(v: f64) -> Self;
     fn abs(self) -> Self;
     fn sqrt(self) -> Self;
+    /// self · a + b, rounded once.
+    fn mul_add(self, a: Self, b: Self) -> Self;
     /// `f64::max`: the number where the other is NaN.
     fn max(self, other: Self) -> Self;
     fn min(self, other: Self) -> Self;
@@ -86,6 +89,10 @@ impl Real for f64 {
     #[inline(always)]
     fn sqrt(self) -> Self {
         f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        f64::mul_add(self, a, b)
     }
     #[inline(always)]
     fn max(self, other: Self) -> Self {

@@ -29,7 +29,7 @@ use rand_distr::StandardNormal;
 
 use super::dynamics::{Dynamics, Layout};
 use super::{DelayLine, Flight, Flown, Observer, Sample, SimConfig, Stepper, Stop};
-use crate::law::gain::{inner, norm2};
+use crate::law::gain::{dot, inner, norm2};
 use crate::law::{Controller, normalization, projection, reset};
 
 /// The twin's distance when injected, relative to the flight's size (see [`flight_scale`]).
@@ -130,10 +130,7 @@ impl Loop {
         let design = &flight.model.design;
         let theta = &self.y[2 * n..2 * n + m * p];
         for (k, u) in self.u.iter_mut().enumerate() {
-            *u = 0.0;
-            for (j, x) in d.x_meas.iter().enumerate() {
-                *u = x.mul_add(-design.kx[(k, j)], *u);
-            }
+            *u = dot(n, |j| (d.x_meas[j], -design.kx[(k, j)]));
             for (j, phi) in d.phi.iter().enumerate() {
                 *u -= theta[j + k * m] * phi;
             }

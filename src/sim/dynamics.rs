@@ -7,7 +7,7 @@
 use nalgebra::{DMatrix, DMatrixView};
 
 use super::{Command, Flight, System};
-use crate::law::gain::{gamma_times, norm2, quadratic};
+use crate::law::gain::{dot, gamma_times, norm2, quadratic};
 use crate::law::{Covariance, GainSize, Law, Scalar, normalization};
 use crate::model::Basis;
 
@@ -152,8 +152,8 @@ impl Dynamics {
         let theta = &y[2 * n..2 * n + m * p];
         for k in 0..p {
             // s = Bᵀ P e and Θᵀ Φ, fused multiply-adds in the kernel's order.
-            self.s[k] = (0..n).fold(0.0, |s, i| self.e[i].mul_add(self.pb[(i, k)], s));
-            self.theta_phi[k] = (0..m).fold(0.0, |s, j| theta[j + k * m].mul_add(self.phi[j], s));
+            self.s[k] = dot(n, |i| (self.e[i], self.pb[(i, k)]));
+            self.theta_phi[k] = dot(m, |j| (theta[j + k * m], self.phi[j]));
         }
         for k in 0..p {
             self.w_theta_phi[k] = if p == 1 {
@@ -248,9 +248,9 @@ impl System for Dynamics {
         // Reference model: ẋm = Am xm + Bm r, the command on the first input.
         let r = self.command.value(t);
         for i in 0..n {
-            let ax = (0..n).fold(0.0, |s, j| x[j].mul_add(self.a[(i, j)], s));
+            let ax = dot(n, |j| (x[j], self.a[(i, j)]));
             dx[i] = (0..p).fold(ax, |s, k| self.up[k].mul_add(self.b[(i, k)], s));
-            let amxm = (0..n).fold(0.0, |s, j| xm[j].mul_add(self.am[(i, j)], s));
+            let amxm = dot(n, |j| (xm[j], self.am[(i, j)]));
             dxm[i] = r.mul_add(self.bm0[i], amxm);
         }
 
@@ -291,10 +291,11 @@ impl System for Dynamics {
         gamma_times(gamma_at(self.dims, y), &self.phi, &mut self.gphi);
         let scale = normalization::factor(self.normalization_r, &self.phi);
         for k in 0..p {
+            let scaled = -(scale * self.g[k]);
             for i in 0..m {
-                let mut d = -(scale * self.gphi[i] * self.g[k]);
+                let mut d = self.gphi[i] * scaled;
                 if law.leaks() {
-                    let gt = (0..m).fold(0.0, |s, j| gamma[(i, j)].mul_add(theta[j + k * m], s));
+                    let gt = dot(m, |j| (gamma[(i, j)], theta[j + k * m]));
                     d = (-(scale * leakage)).mul_add(gt, d);
                 }
                 dtheta[i + k * m] = d;
@@ -309,14 +310,9 @@ impl System for Dynamics {
         };
         let weight = cov.weight(&self.phi);
         for i in 0..m {
+            let row = cov.row(weight, self.gphi[i]);
             for j in i..m {
-                let v = cov.gamma_dot(
-                    self.gamma_rate,
-                    weight,
-                    gamma[(i, j)],
-                    self.gphi[i],
-                    self.gphi[j],
-                );
+                let v = cov.gamma_dot(self.gamma_rate, row, gamma[(i, j)], self.gphi[j]);
                 dgamma[i + j * m] = v;
                 dgamma[j + i * m] = v;
             }

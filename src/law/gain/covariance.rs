@@ -22,12 +22,19 @@ impl<T: Real> Covariance<T> {
         self.eta * normalization::factor(self.normalized_r, phi)
     }
 
-    /// Entry (i, j) of Γ̇ run at `rate` (projection's fraction of it, 1 when free), given the
-    /// [`Covariance::weight`] and ΓΦ: rate (β Γ_ij - weight (ΓΦ)_i (ΓΦ)_j). Γ is symmetric,
-    /// so Γ Φ Φᵀ Γ = (ΓΦ)(ΓΦ)ᵀ.
+    /// Row i's factor of the update's Γ Φ Φᵀ Γ term, -weight (ΓΦ)_i, given the
+    /// [`Covariance::weight`]: computed once a row for [`Covariance::gamma_dot`].
     #[inline(always)]
-    pub fn gamma_dot(&self, rate: T, weight: T, gamma_ij: T, gphi_i: T, gphi_j: T) -> T {
-        rate * (self.beta * gamma_ij - weight * gphi_i * gphi_j)
+    pub fn row(&self, weight: T, gphi_i: T) -> T {
+        -(weight * gphi_i)
+    }
+
+    /// Entry (i, j) of Γ̇ run at `rate` (projection's fraction of it, 1 when free), given row
+    /// i's [`Covariance::row`] factor and ΓΦ: rate (β Γ_ij - weight (ΓΦ)_i (ΓΦ)_j), the
+    /// second term fused. Γ is symmetric, so Γ Φ Φᵀ Γ = (ΓΦ)(ΓΦ)ᵀ.
+    #[inline(always)]
+    pub fn gamma_dot(&self, rate: T, row_i: T, gamma_ij: T, gphi_j: T) -> T {
+        rate * row_i.mul_add(gphi_j, self.beta * gamma_ij)
     }
 
     /// ⟨Γ, Γ̇⟩_F = β ‖Γ‖² - weight (ΓΦ)ᵀ Γ (ΓΦ): positive where the update raises ‖Γ‖_F
@@ -69,10 +76,11 @@ mod tests {
         let w = c.weight(&[1.0, 1.0]);
         assert_eq!(w, 0.1);
         let close = |a: f64, b: f64| (a - b).abs() < 1e-15;
-        assert!(close(c.gamma_dot(1.0, w, 2.0, 2.0, 2.0), 1.0 - 0.4));
-        assert!(close(c.gamma_dot(1.0, w, 0.0, 2.0, 3.0), -0.6));
-        assert!(close(c.gamma_dot(1.0, w, 3.0, 3.0, 3.0), 1.5 - 0.9));
-        assert!(close(c.gamma_dot(0.5, w, 3.0, 3.0, 3.0), 0.5 * (1.5 - 0.9)));
+        let (row_0, row_1) = (c.row(w, 2.0), c.row(w, 3.0));
+        assert!(close(c.gamma_dot(1.0, row_0, 2.0, 2.0), 1.0 - 0.4));
+        assert!(close(c.gamma_dot(1.0, row_0, 0.0, 3.0), -0.6));
+        assert!(close(c.gamma_dot(1.0, row_1, 3.0, 3.0), 1.5 - 0.9));
+        assert!(close(c.gamma_dot(0.5, row_1, 3.0, 3.0), 0.5 * (1.5 - 0.9)));
         // ⟨Γ, Γ̇⟩ = 0.5 · 13 - 0.1 · (2, 3) Γ (2, 3)ᵀ = 6.5 - 0.1 · 35.
         assert!(close(c.direction(w, 13.0, 35.0), 3.0));
         // Eq. 39 with R = I: the weight is η / (1 + ΦᵀΦ) = 0.1 / 3.

@@ -48,40 +48,56 @@ pub struct Gain {
 
 /// Products of the gain Γ (m × m, symmetric, read through `gamma(i, j)`) that the laws and
 /// adjustments work from, computed in one order by both simulators, so that both get the same
-/// bits from them.
+/// bits from them. Each sum starts from its first product and adds the others with fused
+/// multiply-adds ([`dot`]): half the operations of products and sums, and one rounding a term.
 ///
 /// ΓΦ into `out` (m numbers).
 #[inline(always)]
 pub fn gamma_times<T: Real>(gamma: impl Fn(usize, usize) -> T, phi: &[T], out: &mut [T]) {
     for (i, o) in out.iter_mut().enumerate() {
-        let mut s = T::splat(0.0);
-        for (j, p) in phi.iter().enumerate() {
-            s = s + gamma(i, j) * *p;
-        }
-        *o = s;
+        *o = dot(phi.len(), |j| (gamma(i, j), phi[j]));
     }
 }
 
-/// vᵀ Γ v.
+/// Σ a_k b_k over k < n (n ≥ 1) of the pairs `term(k)`: a_0 b_0, then fused multiply-adds.
 #[inline(always)]
-pub fn quadratic<T: Real>(gamma: impl Fn(usize, usize) -> T, v: &[T]) -> T {
-    let mut s = T::splat(0.0);
-    for (i, vi) in v.iter().enumerate() {
-        for (j, vj) in v.iter().enumerate() {
-            s = s + *vi * gamma(i, j) * *vj;
-        }
+pub fn dot<T: Real>(n: usize, term: impl Fn(usize) -> (T, T)) -> T {
+    let (a, b) = term(0);
+    let mut s = a * b;
+    for k in 1..n {
+        let (a, b) = term(k);
+        s = a.mul_add(b, s);
     }
     s
 }
 
-/// ⟨A, B⟩_F = Σ A_ij B_ij over m × m entries.
+/// vᵀ Γ v, as vᵀ (Γ v), each sum as [`dot`] forms it. (Loops, not [`dot`] in [`dot`]: the
+/// compiler left the inner closure a call of its own.)
+#[allow(clippy::needless_range_loop)]
+#[inline(always)]
+pub fn quadratic<T: Real>(gamma: impl Fn(usize, usize) -> T, v: &[T]) -> T {
+    let mut q = T::splat(0.0);
+    for i in 0..v.len() {
+        let mut gv = gamma(i, 0) * v[0];
+        for j in 1..v.len() {
+            gv = gamma(i, j).mul_add(v[j], gv);
+        }
+        q = if i == 0 {
+            v[0] * gv
+        } else {
+            v[i].mul_add(gv, q)
+        };
+    }
+    q
+}
+
+/// ⟨A, B⟩_F = Σ A_ij B_ij over m × m entries, row by row, as [`dot`] forms a sum.
 #[inline(always)]
 pub fn inner<T: Real>(a: impl Fn(usize, usize) -> T, b: impl Fn(usize, usize) -> T, m: usize) -> T {
-    let mut s = T::splat(0.0);
-    for i in 0..m {
-        for j in 0..m {
-            s = s + a(i, j) * b(i, j);
-        }
+    let mut s = a(0, 0) * b(0, 0);
+    for k in 1..m * m {
+        let (i, j) = (k / m, k % m);
+        s = a(i, j).mul_add(b(i, j), s);
     }
     s
 }
@@ -161,5 +177,38 @@ impl Gain {
             reset.validate(covariance.is_some())?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The products by hand on Γ = [[2, 1, 0], [1, 3, -1], [0, -1, 4]] and v = (1, 2, -1),
+    /// integers, so that every rounding is exact: Γv = (4, 8, -6), vᵀΓv = 4 + 16 + 6 = 26,
+    /// ‖Γ‖² = 4 + 9 + 16 + 2 (1 + 1) = 33, and ⟨Γ, I⟩ = tr Γ = 9.
+    #[test]
+    fn the_products_of_the_gain_by_hand() {
+        let g = [[2.0, 1.0, 0.0], [1.0, 3.0, -1.0], [0.0, -1.0, 4.0]];
+        let gamma = |i: usize, j: usize| g[i][j];
+        let v = [1.0, 2.0, -1.0];
+        let mut gv = [0.0; 3];
+        gamma_times(gamma, &v, &mut gv);
+        assert_eq!(gv, [4.0, 8.0, -6.0]);
+        assert_eq!(quadratic(gamma, &v), 26.0);
+        assert_eq!(norm2(gamma, 3), 33.0);
+        let identity = |i: usize, j: usize| if i == j { 1.0 } else { 0.0 };
+        assert_eq!(inner(gamma, identity, 3), 9.0);
+        assert_eq!(dot(1, |_| (3.0, -2.0)), -6.0);
+    }
+
+    /// Each sum is fused as the kernel's: a_0 b_0 rounded, then each further term added in
+    /// one rounding. With e = 2⁻³⁰, 1 · 1 - (1 - e)(1 + e) is exactly e² = 2⁻⁶⁰ fused; with
+    /// the product rounded first (1 - 2⁻⁶⁰ rounds to 1) it would be 0.
+    #[test]
+    fn sums_are_fused_after_their_first_product() {
+        let e = 2f64.powi(-30);
+        let (a, b) = ([1.0, -(1.0 - e)], [1.0, 1.0 + e]);
+        assert_eq!(dot(2, |k| (a[k], b[k])), 2f64.powi(-60));
     }
 }

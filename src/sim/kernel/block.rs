@@ -16,7 +16,7 @@ use rand_distr::StandardNormal;
 
 use super::lanes::{Lanes, Mask, Sym};
 use super::watch::{Block, Watch};
-use crate::law::gain::{gamma_times, inner, norm2, quadratic};
+use crate::law::gain::{dot, gamma_times, inner, norm2, quadratic};
 use crate::law::{
     AdaptiveLaw, Covariance, GainSize, MAX_PARAMS, Tracking, normalization, projection, reset,
 };
@@ -150,11 +150,7 @@ impl<const W: usize, const M: usize> Tracking<Lanes<W>> for LaneTracking<'_, W, 
     }
     #[inline(always)]
     fn w_theta_phi(&self, _k: usize) -> Lanes<W> {
-        let mut theta_phi = Lanes::splat(0.0);
-        for j in 0..M {
-            theta_phi = self.theta[j].mul_add(self.phi[j], theta_phi);
-        }
-        Lanes::splat(self.w) * theta_phi
+        Lanes::splat(self.w) * dot(M, |j| (self.theta[j], self.phi[j]))
     }
 }
 
@@ -269,12 +265,8 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         x_meas: &[Lanes<W>; N],
         phi: &'a [Lanes<W>; M],
     ) -> LaneTracking<'a, W, M> {
-        let mut s = Lanes::splat(0.0);
-        for i in 0..N {
-            s = (y.xm[i] - x_meas[i]).mul_add(Lanes::splat(self.pb[i]), s);
-        }
         LaneTracking {
-            s,
+            s: dot(N, |i| (y.xm[i] - x_meas[i], Lanes::splat(self.pb[i]))),
             theta: &y.theta,
             phi,
             w: self.w,
@@ -299,12 +291,8 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
             up = held.theta_star[j].mul_add(phi_true[j], up);
         }
         for i in 0..N {
-            let mut dx = zero;
-            let mut dxm = zero;
-            for j in 0..N {
-                dx = y.x[j].mul_add(Lanes::splat(self.a[i][j]), dx);
-                dxm = y.xm[j].mul_add(Lanes::splat(self.am[i][j]), dxm);
-            }
+            let dx = dot(N, |j| (y.x[j], Lanes::splat(self.a[i][j])));
+            let dxm = dot(N, |j| (y.xm[j], Lanes::splat(self.am[i][j])));
             out.put(i, up.mul_add(Lanes::splat(self.b[i]), dx));
             out.put(N + i, r.mul_add(Lanes::splat(self.bm0[i]), dxm));
         }
@@ -332,14 +320,12 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
         let mut gphi = [zero; M];
         gamma_times(y.gamma_at(), &phi, &mut gphi);
         let scale = normalization::factor(self.normalization_r, &phi);
+        let scaled = -(scale * g);
         for i in 0..M {
-            let mut d = -(scale * gphi[i] * g);
+            let mut d = gphi[i] * scaled;
             if let Some(c) = leakage {
                 let k = -(scale * c);
-                let mut gt = zero;
-                for j in 0..M {
-                    gt = y.gamma.at(i, j).mul_add(y.theta[j], gt);
-                }
+                let gt = dot(M, |j| (y.gamma.at(i, j), y.theta[j]));
                 d = k.mul_add(gt, d);
             }
             out.put(theta_at + i, d);
@@ -348,14 +334,9 @@ impl<const W: usize, const N: usize, const M: usize, L: AdaptiveLaw> Loop<W, N, 
             Some(cov) => {
                 let weight = cov.weight(&phi);
                 for i in 0..M {
+                    let row = cov.row(weight, gphi[i]);
                     for j in i..M {
-                        let v = cov.gamma_dot(
-                            held.gamma_rate,
-                            weight,
-                            y.gamma.at(i, j),
-                            gphi[i],
-                            gphi[j],
-                        );
+                        let v = cov.gamma_dot(held.gamma_rate, row, y.gamma.at(i, j), gphi[j]);
                         out.put(gamma_at + Sym::<W, M, G>::entry_of(i, j), v);
                     }
                 }
@@ -753,10 +734,7 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> Copy_<W, N,
             };
         }
         self.phi = lp.basis(&self.x_meas);
-        let mut u = Lanes::splat(0.0);
-        for j in 0..N {
-            u = self.x_meas[j].mul_add(Lanes::splat(-lp.kx[j]), u);
-        }
+        let mut u = dot(N, |j| (self.x_meas[j], Lanes::splat(-lp.kx[j])));
         for j in 0..M {
             u = u - self.y.theta[j] * self.phi[j];
         }

@@ -479,6 +479,10 @@ impl<const W: usize> crate::law::Real for Lanes<W> {
         Lanes::sqrt(self)
     }
     #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        Lanes::mul_add(self, a, b)
+    }
+    #[inline(always)]
     fn max(self, other: Self) -> Self {
         Lanes::max(self, other)
     }
