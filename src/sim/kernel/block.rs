@@ -94,24 +94,28 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> State<W, N,
         self.for_each_with(other, |a, b| *a = Lanes::select(m, *b, *a));
     }
 
+    /// Where every entry is finite: a finite v times 0 is ±0 and adds nothing to a sum, an
+    /// infinity or a NaN times 0 is NaN, which the sum keeps. One fused multiply-add an entry
+    /// and one compare, where a test of each entry took three operations. (Loops over arrays,
+    /// which the compiler unrolls: over chained iterators it kept a loop with a branch an
+    /// entry.)
     #[inline(always)]
     fn all_finite(&self) -> Mask<W> {
-        // A loop an array, which the compiler unrolls: over chained iterators it kept a loop
-        // with a branch an entry, 180 instructions a check.
-        let mut ok = Mask::splat(true);
+        let zero = Lanes::splat(0.0);
+        let mut sum = zero;
         for v in &self.x {
-            ok = ok.and(v.is_finite());
+            sum = v.mul_add(zero, sum);
         }
         for v in &self.xm {
-            ok = ok.and(v.is_finite());
+            sum = v.mul_add(zero, sum);
         }
         for v in &self.theta {
-            ok = ok.and(v.is_finite());
+            sum = v.mul_add(zero, sum);
         }
         for v in self.gamma.entries() {
-            ok = ok.and(v.is_finite());
+            sum = v.mul_add(zero, sum);
         }
-        ok
+        sum.equals(zero)
     }
 
     #[inline(always)]
@@ -709,10 +713,13 @@ impl<const W: usize> Track<W> {
     }
 }
 
-/// Per-lane limits of the actuator (infinite where a lane has none).
+/// Per-lane limits of the actuator (infinite where a lane has none), and whether any lane
+/// of the block has each.
 struct Actuators<const W: usize> {
     position: Lanes<W>,
     rate: Lanes<W>,
+    position_limited: bool,
+    rate_limited: bool,
 }
 
 impl<const W: usize, const N: usize, const M: usize, const G: usize> Copy_<W, N, M, G> {
@@ -739,9 +746,13 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> Copy_<W, N,
             u = u - self.y.theta[j] * self.phi[j];
         }
         u = r.mul_add(Lanes::splat(lp.kr0), u);
-        let step = act.rate * dt;
-        u = u.max(self.u_last - step).min(self.u_last + step);
-        u = u.max(-act.position).min(act.position);
+        if act.rate_limited {
+            let step = act.rate * dt;
+            u = u.max(self.u_last - step).min(self.u_last + step);
+        }
+        if act.position_limited {
+            u = u.max(-act.position).min(act.position);
+        }
         self.u = u;
         self.u_last = u;
         self.u_plant = self.delays.push(u);
@@ -863,6 +874,8 @@ pub fn fly<
             &|f| f.actuator.rate_limit.unwrap_or(f64::INFINITY),
             f64::INFINITY,
         ),
+        position_limited: flights.iter().any(|f| f.actuator.position_limit.is_some()),
+        rate_limited: flights.iter().any(|f| f.actuator.rate_limit.is_some()),
     };
     let r0 = controller.gain.projection_r0.map(|_| {
         per_lane(

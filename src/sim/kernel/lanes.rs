@@ -273,26 +273,6 @@ impl<const W: usize> Lanes<W> {
         Mask(each!(W, |i| bits(self.0[i] <= o.0[i])))
     }
 
-    #[inline(always)]
-    pub fn is_finite(self) -> Mask<W> {
-        avx2!(
-            W,
-            mask(_mm256_cmp_pd(
-                v(self.abs()),
-                _mm256_set1_pd(f64::INFINITY),
-                _CMP_LT_OQ
-            ))
-        );
-        avx512!(
-            W,
-            mask(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(
-                _mm512_abs_pd(v(self)),
-                _mm512_set1_pd(f64::INFINITY)
-            ))
-        );
-        Mask(each!(W, |i| bits(self.0[i].is_finite())))
-    }
-
     /// `a` where the mask holds, `b` elsewhere.
     #[inline(always)]
     pub fn select(m: Mask<W>, a: Self, b: Self) -> Self {
@@ -732,12 +712,11 @@ mod tests {
                         );
                     }
                 }
-                let masks: [(&str, Mask<W>, LaneTest); 5] = [
+                let masks: [(&str, Mask<W>, LaneTest); 4] = [
                     ("lt", a.lt(b), |x, y| x < y),
                     ("gt", a.gt(b), |x, y| x > y),
                     ("le", a.le(b), |x, y| x <= y),
                     ("equals", a.equals(b), |x, y| x == y),
-                    ("is_finite", a.is_finite(), |x, _| x.is_finite()),
                 ];
                 for (name, got, f) in masks {
                     for i in 0..W {
