@@ -9,6 +9,7 @@
 
 use rayon::prelude::*;
 
+use super::trace::{gamma_entries, gamma_label};
 use super::{Data, Figure, Panel, Series};
 use crate::law::preset;
 use crate::metrics::{RunMetrics, measure};
@@ -180,25 +181,21 @@ pub fn high_frequency_share(values: &[f64], dt: f64, cutoff_hz: f64) -> f64 {
 /// symmetric 3 × 3 Γ, or the diagonal alone where the off-diagonal ones are zero throughout
 /// (normalization of a diagonal Γ(0)).
 pub fn gain_elements(trace: &Trace) -> Vec<(String, &[f64])> {
-    let side = (0..)
-        .take_while(|i| trace.column(&format!("gamma_{i}{i}")).is_some())
-        .count();
-    let element = |i: usize, j: usize| {
+    let entries = gamma_entries(trace);
+    let element = |(i, j): (usize, usize)| {
         let column = trace
             .column(&format!("gamma_{i}{j}"))
             .expect("a gain column");
-        (format!("Γ{}{}", i + 1, j + 1), column)
+        (gamma_label(i, j), column)
     };
-    let off_diagonal: Vec<_> = (0..side)
-        .flat_map(|i| (i + 1..side).map(move |j| (i, j)))
-        .collect();
-    let diagonal_only = off_diagonal
+    let diagonal_only = entries
         .iter()
-        .all(|&(i, j)| element(i, j).1.iter().all(|v| *v == 0.0));
-    (0..side)
-        .flat_map(|i| (i..side).map(move |j| (i, j)))
+        .filter(|(i, j)| i != j)
+        .all(|&e| element(e).1.iter().all(|v| *v == 0.0));
+    entries
+        .into_iter()
         .filter(|&(i, j)| i == j || !diagonal_only)
-        .map(|(i, j)| element(i, j))
+        .map(element)
         .collect()
 }
 

@@ -75,20 +75,10 @@ pub fn figure(trace: &Trace, title: &str, events: &Events) -> Figure {
         spans: spans.clone(),
         ..Panel::default()
     };
-    let side = (0..)
-        .take_while(|i| trace.column(&format!("gamma_{i}{i}")).is_some())
-        .count();
-    let gamma: Vec<Option<Series>> = (0..side)
-        .flat_map(|i| (i..side).map(move |j| (i, j)))
+    let gamma: Vec<Option<Series>> = gamma_entries(trace)
+        .into_iter()
         .enumerate()
-        .map(|(k, (i, j))| {
-            series(
-                &format!("Γ{}{}", i + 1, j + 1),
-                k + 1,
-                &format!("gamma_{i}{j}"),
-                false,
-            )
-        })
+        .map(|(k, (i, j))| series(&gamma_label(i, j), k + 1, &format!("gamma_{i}{j}"), false))
         .collect();
     let panels = vec![
         panel("q (rad/s)", vec![series("q", 1, "x_q", false)]),
@@ -138,6 +128,22 @@ pub fn figure(trace: &Trace, title: &str, events: &Events) -> Figure {
         panels,
         size: (900, 1000),
     }
+}
+
+/// The entries (i, j), i ≤ j, of the gain Γ a trace holds (its columns `gamma_ij`), row by row
+/// along the upper triangle: Γ is symmetric.
+pub(super) fn gamma_entries(trace: &Trace) -> Vec<(usize, usize)> {
+    let side = (0..)
+        .take_while(|i| trace.column(&format!("gamma_{i}{i}")).is_some())
+        .count();
+    (0..side)
+        .flat_map(|i| (i..side).map(move |j| (i, j)))
+        .collect()
+}
+
+/// Γ's entry (i, j) as a figure names it, counted from 1: Γ12.
+pub(super) fn gamma_label(i: usize, j: usize) -> String {
+    format!("Γ{}{}", i + 1, j + 1)
 }
 
 #[cfg(test)]
