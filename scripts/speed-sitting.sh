@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # One sitting of issue 8's speed comparison, interleaved so that the shared VM's drift hits
 # every side alike: ROUNDS rounds of `adaptmc bench --json` (the kernel), the numba peer
-# (scripts/numba-bench.sh --json) and `adaptmc run campaigns/bench.toml` end to end (wall time
-# of the whole command: sampling, flights, verdicts, Parquet), then the best and the median of
-# each and the ratios of the medians that the README's Speed section quotes.
+# (scripts/numba-bench.sh --json), the lean lane kernel of the numba peer's work
+# (scripts/kernel-limit.sh --json, on x86-64 with AVX2) and `adaptmc run campaigns/bench.toml`
+# end to end (wall time of the whole command: sampling, flights, verdicts, Parquet), then the
+# best and the median of each and the ratios of the medians that the README's Speed section
+# quotes.
 #
 #     scripts/speed-sitting.sh [ADAPTMC_BINARY] [ROUNDS]     (defaults: target/release/adaptmc, 5)
 set -euo pipefail
@@ -20,10 +22,18 @@ rounds=${2:-5}
 }
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
+limit=false
+if grep -qw avx2 /proc/cpuinfo && grep -qw fma /proc/cpuinfo; then
+    limit=true
+    "$here/kernel-limit.sh" --check >/dev/null # builds it before the first round
+fi
 echo "$(date -u '+%Y-%m-%d %H:%M UTC'), $(nproc) cores of $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $rounds rounds" >&2
 for round in $(seq "$rounds"); do
     "$bin" bench --json >"$work/bench.$round.json"
     "$here/numba-bench.sh" --json >"$work/numba.$round.json"
+    if $limit; then
+        "$here/kernel-limit.sh" --json >"$work/limit.$round.json"
+    fi
     rm -rf "$work/run"
     start=$(date +%s.%N)
     "$bin" run "$here/../campaigns/bench.toml" --out "$work/run" --quiet >/dev/null
@@ -32,10 +42,11 @@ for round in $(seq "$rounds"); do
     echo "round $round of $rounds done" >&2
 done
 python3 - "$work" "$rounds" <<'EOF'
-import json, statistics, sys
+import json, os, statistics, sys
 work, rounds = sys.argv[1], int(sys.argv[2])
 load = lambda name: [json.load(open(f"{work}/{name}.{r}.json")) for r in range(1, rounds + 1)]
 bench, numba, run = load("bench"), load("numba"), load("run")
+limit = load("limit") if os.path.exists(f"{work}/limit.1.json") else None
 runs = bench[0]["runs"]
 steps = bench[0]["steps_per_run"]
 sides = {
@@ -45,6 +56,8 @@ sides = {
     "numba peer (no twin)": [(n["runs_per_s"], n["run_steps_per_s"]) for n in numba],
     "adaptmc run campaigns/bench.toml (end to end)": [(runs / r["wall_s"], runs / r["wall_s"] * steps * 2) for r in run],
 }
+if limit:
+    sides["lean lane kernel of numba's work (no twin)"] = [(l["runs_per_s"], l["run_steps_per_s"]) for l in limit]
 print(f"{'':48s} {'runs/s best':>12s} {'median':>8s} {'run-steps/s best':>17s} {'median':>9s}")
 median = {}
 for name, values in sides.items():
@@ -54,4 +67,8 @@ for name, values in sides.items():
 k, n, e = (median[list(sides)[i]] for i in (0, 2, 3))
 print(f"\nmedians: kernel run-steps/s {k[1] / n[1]:.2f}x numba's; run end to end {e[0] / n[0]:.2f}x numba's runs/s, "
       f"taking {k[0] / e[0]:.2f}x the kernel's time for the same flights")
+if limit:
+    l = median[list(sides)[4]]
+    print(f"lean lane kernel {l[1] / n[1]:.2f}x numba's run-steps/s; adaptmc's kernel {k[1] / l[1]:.2f}x the lean one's run-steps/s "
+          f"(each of its run-steps also flies the verdict's metrics, its twin's the distance)")
 EOF
