@@ -73,6 +73,7 @@ struct Consts {
     bm: [f64; 3],
     pb: [f64; 3],
     nuw: f64,
+    p: [[f64; 3]; 3],
 }
 
 const GAMMA0: f64 = 3000.0;
@@ -115,6 +116,7 @@ fn consts() -> Consts {
         bm,
         pb,
         nuw: 0.2 * w,
+        p,
     }
 }
 
@@ -204,56 +206,49 @@ fn rhs(c: &Consts, y: &State, up: V, r: V, out: &mut State) {
     out[14] = q2 * p2;
 }
 
-/// A block of 4 runs, each with its delay of `whole` + `frac` samples: ISE_θ and max |e|.
-#[target_feature(enable = "avx2,fma")]
-unsafe fn fly(
-    c: &Consts,
-    whole: [usize; 4],
-    frac: [f64; 4],
-    steps: usize,
-    dt: f64,
-) -> [(f64, f64); 4] {
-    let s = V::s;
-    let z = s(0.0);
-    let mut y: State = [z; 15];
-    for k in [9, 12, 14] {
-        y[k] = s(GAMMA0);
-    }
-    // The delay ring: lane i's control is stored whole_i slots ahead, so the delayed controls
-    // of the block are one vector load (as adaptmc's kernel does).
-    let len = (whole.iter().max().unwrap() + 2).next_power_of_two();
-    let mut ring = vec![[0.0f64; 4]; len];
-    let fr = V(_mm256_loadu_pd(frac.as_ptr()));
-    let (mut ise, mut max_e, mut last_e2) = (z, z, z);
-    let half_dt = s(0.5 * dt);
-    let r = s(STEP_RAD);
-    for k in 0..=steps {
-        let (x, m, t) = ([y[0], y[1], y[2]], [y[3], y[4], y[5]], [y[6], y[7], y[8]]);
+/// One copy of a loop in lanes: its state and its delay ring.
+struct Copy {
+    y: State,
+    ring: Vec<[f64; 4]>,
+}
+
+impl Copy {
+    /// The control at step `k` (stored whole_i slots ahead in lane i's ring) and the delayed
+    /// control the plant receives over the step.
+    #[inline(always)]
+    fn control(&mut self, c: &Consts, r: V, k: usize, whole: &[usize; 4], fr: V) -> (V, V) {
+        let s = V::s;
+        let y = &self.y;
+        let (x, t) = ([y[0], y[1], y[2]], [y[6], y[7], y[8]]);
         let kx = s(c.kx[2]).fma(x[2], s(c.kx[1]).fma(x[1], s(c.kx[0]) * x[0]));
         let tx = t[2].fma(x[2], t[1].fma(x[1], t[0] * x[0]));
-        let u = s(c.kr).fma(r, z - kx - tx);
-        for i in 0..4 {
-            ring[(k + whole[i]) & (len - 1)][i] = u.lane(i);
+        let u = s(c.kr).fma(r, s(0.0) - kx - tx);
+        let len = self.ring.len();
+        for (i, w) in whole.iter().enumerate() {
+            self.ring[(k + w) & (len - 1)][i] = u.lane(i);
         }
-        let later = V(_mm256_loadu_pd(ring[k & (len - 1)].as_ptr()));
-        let earlier = V(_mm256_loadu_pd(
-            ring[k.wrapping_sub(1) & (len - 1)].as_ptr(),
-        ));
-        let up = (s(1.0) - fr).fma(later, fr * earlier);
-        let e = [m[0] - x[0], m[1] - x[1], m[2] - x[2]];
-        let te2 = e[1] * e[1];
-        if k > 0 {
-            ise = half_dt.fma(last_e2 + te2, ise);
-        }
-        last_e2 = te2;
-        max_e = max_e.max(e[0].abs()).max(e[1].abs()).max(e[2].abs());
-        if k == steps {
-            break;
-        }
+        // SAFETY: 4 f64 a slot; AVX is there (the caller's target features).
+        let (later, earlier) = unsafe {
+            (
+                V(_mm256_loadu_pd(self.ring[k & (len - 1)].as_ptr())),
+                V(_mm256_loadu_pd(
+                    self.ring[k.wrapping_sub(1) & (len - 1)].as_ptr(),
+                )),
+            )
+        };
+        (u, (s(1.0) - fr).fma(later, fr * earlier))
+    }
+
+    /// One classical RK4 step of dt with the delayed control `up` and the command `r` held.
+    #[inline(always)]
+    fn rk4(&mut self, c: &Consts, up: V, r: V, dt: f64) {
+        let s = V::s;
+        let z = s(0.0);
+        let y = &mut self.y;
         let h = s(0.5 * dt);
         let (mut k1, mut k2, mut k3, mut k4) = ([z; 15], [z; 15], [z; 15], [z; 15]);
         let mut p = [z; 15];
-        rhs(c, &y, up, r, &mut k1);
+        rhs(c, y, up, r, &mut k1);
         for i in 0..15 {
             p[i] = h.fma(k1[i], y[i]);
         }
@@ -271,7 +266,228 @@ unsafe fn fly(
             y[i] = s(dt / 6.0).fma(sum, y[i]);
         }
     }
-    std::array::from_fn(|i| (ise.lane(i), max_e.lane(i)))
+}
+
+/// The twin's distance from the loop, sqrt(δxᵀ P δx + ‖δΘ‖² / γ0), as adaptmc measures it.
+#[inline(always)]
+fn distance(c: &Consts, twin: &State, y: &State) -> V {
+    let s = V::s;
+    let d = [twin[0] - y[0], twin[1] - y[1], twin[2] - y[2]];
+    let mut d2 = s(0.0);
+    for i in 0..3 {
+        let pd = s(c.p[i][2]).fma(d[2], s(c.p[i][1]).fma(d[1], s(c.p[i][0]) * d[0]));
+        d2 = d[i].fma(pd, d2);
+    }
+    let mut t2 = s(0.0);
+    for j in 6..9 {
+        let dt = twin[j] - y[j];
+        t2 = dt.fma(dt, t2);
+    }
+    // SAFETY: AVX is there.
+    unsafe { V(_mm256_sqrt_pd(s(1.0 / GAMMA0).fma(t2, d2).0)) }
+}
+
+/// A second-order high-pass filter and the energies in and out of it, in lanes.
+struct HighPass {
+    b: [f64; 3],
+    a: [f64; 2],
+    x: [V; 2],
+    y: [V; 2],
+    energy_in: V,
+    energy_out: V,
+}
+
+impl HighPass {
+    #[inline(always)]
+    fn push(&mut self, x: V) {
+        let s = V::s;
+        let y = s(self.b[0]) * x + s(self.b[1]) * self.x[0] + s(self.b[2]) * self.x[1]
+            - s(self.a[0]) * self.y[0]
+            - s(self.a[1]) * self.y[1];
+        self.x = [x, self.x[0]];
+        self.y = [y, self.y[0]];
+        self.energy_in = x.fma(x, self.energy_in);
+        self.energy_out = y.fma(y, self.energy_out);
+    }
+}
+
+/// A block of 4 runs, each with its delay of `whole` + `frac` samples: ISE_θ and max |e|, and
+/// a number that depends on everything else computed (so that none of it is left out).
+///
+/// With `TWIN`, each run also flies a twin a millionth of the command away, and the peak of
+/// its distance from the loop is kept in each of 8 segments of the run's last three quarters
+/// (rescaled back when it drifts by 1e3). With `METRICS`, each sample also takes the rest of
+/// adaptmc's runs table's sums and peaks: ∫|e|², max |e_θ|, |q|, |u|, |du/dt|, ‖xm‖, two
+/// high-pass filters' energies, the last two fifths' per-state ranges and the last fifth's
+/// bound, and every fourth sample of e_θ and e_q in the window (the verdict's limit-cycle
+/// test's). Both are the lean forms of what adaptmc's kernel does at every step.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fly<const TWIN: bool, const METRICS: bool>(
+    c: &Consts,
+    whole: [usize; 4],
+    frac: [f64; 4],
+    steps: usize,
+    dt: f64,
+) -> [(f64, f64, f64); 4] {
+    let s = V::s;
+    let z = s(0.0);
+    let mut y: State = [z; 15];
+    for k in [9, 12, 14] {
+        y[k] = s(GAMMA0);
+    }
+    // The delay ring: lane i's control is stored whole_i slots ahead, so the delayed controls
+    // of the block are one vector load (as adaptmc's kernel does).
+    let len = (whole.iter().max().unwrap() + 2).next_power_of_two();
+    let mut primary = Copy {
+        y,
+        ring: vec![[0.0f64; 4]; len],
+    };
+    let mut twin = Copy {
+        y,
+        ring: vec![[0.0f64; 4]; len],
+    };
+    let size = 1e-6 * STEP_RAD;
+    twin.y[0] = twin.y[0] + s(size);
+    let d0 = distance(c, &twin.y, &primary.y);
+    let mut log_scale = [0.0f64; 4];
+    let mut peaks = [z; 8];
+    let fr = V(_mm256_loadu_pd(frac.as_ptr()));
+    let (mut ise, mut max_e, mut last_e2) = (z, z, z);
+    let (mut e2_sum, mut last_sq, mut last_u) = (z, z, z);
+    let (mut max_te, mut max_q, mut max_u, mut max_du, mut max_xm, mut bound) = (z, z, z, z, z, z);
+    let mut ranges = [[(s(f64::INFINITY), s(f64::NEG_INFINITY)); 3]; 2];
+    let filter = || HighPass {
+        b: [0.8, -1.6, 0.8],
+        a: [-1.56, 0.64],
+        x: [z; 2],
+        y: [z; 2],
+        energy_in: z,
+        energy_out: z,
+    };
+    let (mut hf_q, mut hf_u) = (filter(), filter());
+    let mut kept: Vec<[f64; 2]> = Vec::with_capacity(4 * steps / 4 + 4);
+    let duration = steps as f64 * dt;
+    let window_start = 0.25 * duration;
+    let half_dt = s(0.5 * dt);
+    let r = s(STEP_RAD);
+    for k in 0..=steps {
+        let t = k as f64 * dt;
+        let (u, up) = primary.control(c, r, k, &whole, fr);
+        let y = &primary.y;
+        let (x, m) = ([y[0], y[1], y[2]], [y[3], y[4], y[5]]);
+        let e = [m[0] - x[0], m[1] - x[1], m[2] - x[2]];
+        let te2 = e[1] * e[1];
+        if k > 0 {
+            ise = half_dt.fma(last_e2 + te2, ise);
+        }
+        last_e2 = te2;
+        max_e = max_e.max(e[0].abs()).max(e[1].abs()).max(e[2].abs());
+        if METRICS {
+            let sq = e[2].fma(e[2], e[1].fma(e[1], e[0] * e[0]));
+            if k > 0 {
+                e2_sum = half_dt.fma(last_sq + sq, e2_sum);
+                max_du = max_du.max((u - last_u).abs() * s(1.0 / dt));
+            }
+            last_sq = sq;
+            last_u = u;
+            max_te = max_te.max(e[1].abs());
+            max_q = max_q.max(x[2].abs());
+            max_u = max_u.max(u.abs());
+            let xm2 = m[2].fma(m[2], m[1].fma(m[1], m[0] * m[0]));
+            max_xm = max_xm.max(V(_mm256_sqrt_pd(xm2.0)));
+            hf_q.push(x[2]);
+            hf_u.push(u);
+            let fifth = t * 5.0 / duration;
+            if fifth >= 3.0 {
+                let w = usize::from(fifth >= 4.0);
+                for (range, v) in ranges[w].iter_mut().zip(e) {
+                    range.0 = V(_mm256_min_pd(range.0 .0, v.0));
+                    range.1 = range.1.max(v);
+                }
+                if w == 1 {
+                    bound = bound.max(V(_mm256_sqrt_pd(sq.0)));
+                }
+            }
+            if t >= window_start && k % 4 == 0 {
+                for i in 0..4 {
+                    kept.push([e[1].lane(i), e[2].lane(i)]);
+                }
+            }
+        }
+        if TWIN {
+            let d = distance(c, &twin.y, &primary.y);
+            let ratio = d * s(1.0 / d0.lane(0));
+            if t >= window_start {
+                let seg = (((t - window_start) / (duration - window_start)) * 8.0) as usize;
+                let p = &mut peaks[seg.min(7)];
+                *p = p.max(ratio);
+            }
+            // Rescale the twin back where it drifted by 1e3 either way (rare).
+            let far = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(ratio.0, s(1e3).0));
+            let near = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(ratio.0, s(1e-3).0));
+            if far | near != 0 {
+                let back = s(1.0) * V(_mm256_div_pd(s(1.0).0, ratio.0));
+                for i in 0..15 {
+                    twin.y[i] = back.fma(twin.y[i] - primary.y[i], primary.y[i]);
+                }
+                for (i, l) in log_scale.iter_mut().enumerate() {
+                    *l += ratio.lane(i).ln();
+                }
+            }
+        }
+        if k == steps {
+            break;
+        }
+        primary.rk4(c, up, r, dt);
+        if TWIN {
+            let (_, up_t) = twin.control(c, r, k, &whole, fr);
+            twin.rk4(c, up_t, r, dt);
+        }
+    }
+    let mut rest = V(_mm256_loadu_pd(log_scale.as_ptr()));
+    for p in peaks {
+        rest = rest + p;
+    }
+    for v in [e2_sum, max_te, max_q, max_u, max_du, max_xm, bound] {
+        rest = rest + v;
+    }
+    for f in [&hf_q, &hf_u] {
+        rest = rest + f.energy_in + f.energy_out;
+    }
+    if METRICS {
+        for w in &ranges {
+            for (lo, hi) in w {
+                rest = rest + (*hi - *lo);
+            }
+        }
+    }
+    let kept_sum: f64 = kept.iter().map(|v| v[0] + v[1]).sum();
+    std::array::from_fn(|i| (ise.lane(i), max_e.lane(i), rest.lane(i) + kept_sum))
+}
+
+/// Flies one block of up to 4 runs (delays as whole samples and a fraction) and sums its results.
+fn fly_block(
+    c: &Consts,
+    block: &[(usize, f64)],
+    twin: bool,
+    metrics: bool,
+    steps: usize,
+    dt: f64,
+) -> f64 {
+    let (mut whole, mut frac) = ([0; 4], [0.0; 4]);
+    for (i, (w, f)) in block.iter().enumerate() {
+        (whole[i], frac[i]) = (*w, *f);
+    }
+    // SAFETY: main found AVX2 and FMA before any block flies.
+    let out = unsafe {
+        match (twin, metrics) {
+            (false, false) => fly::<false, false>(c, whole, frac, steps, dt),
+            (true, false) => fly::<true, false>(c, whole, frac, steps, dt),
+            (false, true) => fly::<false, true>(c, whole, frac, steps, dt),
+            (true, true) => fly::<true, true>(c, whole, frac, steps, dt),
+        }
+    };
+    out[..block.len()].iter().map(|(i, m, r)| i + m + r).sum()
 }
 
 fn main() {
@@ -279,6 +495,7 @@ fn main() {
     let mut threads = 2usize;
     let mut repeat = 3usize;
     let mut json = false;
+    let (mut twin, mut metrics) = (false, false);
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = |name: &str| -> usize {
@@ -293,13 +510,15 @@ fn main() {
             "--threads" => threads = value("--threads"),
             "--repeat" => repeat = value("--repeat"),
             "--json" => json = true,
+            "--twin" => twin = true,
+            "--metrics" => metrics = true,
             "--check" => {
                 let c = consts();
                 for ms in [0.0, 50.0] {
                     let samples: f64 = ms / 1e3 / 0.001;
                     let (w, f) = (samples.round() as usize, 0.0);
                     // SAFETY: checked by the caller's machine (AVX2 and FMA).
-                    let out = unsafe { fly(&c, [w; 4], [f; 4], 40_000, 0.001) };
+                    let out = unsafe { fly::<false, false>(&c, [w; 4], [f; 4], 40_000, 0.001) };
                     println!(
                         "check ocm-cov delay {ms} ms: ise_theta {:.12e}  max_abs_e {:.12e}",
                         out[0].0, out[0].1
@@ -308,7 +527,7 @@ fn main() {
                 return;
             }
             _ => {
-                eprintln!("usage: kernel-limit [--runs N] [--threads T] [--repeat R] [--json]");
+                eprintln!("usage: kernel-limit [--runs N] [--threads T] [--repeat R] [--twin] [--metrics] [--json] [--check]");
                 std::process::exit(2)
             }
         }
@@ -346,14 +565,7 @@ fn main() {
                         loop {
                             let b = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                             let Some(block) = blocks.get(b) else { break };
-                            let mut whole = [0; 4];
-                            let mut frac = [0.0; 4];
-                            for (i, (w, f)) in block.iter().enumerate() {
-                                (whole[i], frac[i]) = (*w, *f);
-                            }
-                            // SAFETY: AVX2 and FMA were found above.
-                            let out = unsafe { fly(&c, whole, frac, steps, dt) };
-                            sum += out[..block.len()].iter().map(|(i, m)| i + m).sum::<f64>();
+                            sum += fly_block(&c, block, twin, metrics, steps, dt);
                         }
                         sum
                     })
@@ -364,11 +576,15 @@ fn main() {
         best = best.min(start.elapsed().as_secs_f64());
         check = total;
     }
-    let rate = (runs * steps) as f64 / best;
+    // A run-step is one dt of one loop; a twin's count too, as adaptmc's bench counts them.
+    let copies = 1 + usize::from(twin);
+    let rate = (runs * steps * copies) as f64 / best;
     if json {
         println!(
-            "{{\"impl\": \"kernel-limit\", \"runs\": {runs}, \"steps\": {steps}, \"threads\": {threads}, \"wall_s\": {best}, \"run_steps_per_s\": {rate}, \"runs_per_s\": {}, \"check\": {check}}}",
-            runs as f64 / best
+            "{{\"impl\": \"kernel-limit\", \"runs\": {runs}, \"steps\": {steps}, \"threads\": {threads}, \"twin\": {twin}, \"metrics\": {metrics}, \"wall_s\": {best}, \"run_steps_per_s\": {rate}, \"runs_per_s\": {}, \"check\": {}}}",
+            runs as f64 / best,
+            // A sum of every result, so that none is left uncomputed; null if not finite.
+            if check.is_finite() { check.to_string() } else { "null".into() }
         );
     } else {
         println!(
