@@ -320,9 +320,12 @@ impl HighPass {
 /// adaptmc's runs table's sums and peaks: ∫|e|², max |e_θ|, |q|, |u|, |du/dt|, ‖xm‖, two
 /// high-pass filters' energies, the last two fifths' per-state ranges and the last fifth's
 /// bound, and every fourth sample of e_θ and e_q in the window (the verdict's limit-cycle
-/// test's). Both are the lean forms of what adaptmc's kernel does at every step.
+/// test's). With `BOOK`, each step also does adaptmc's bookkeeping: the check for a plant
+/// change, the stiffness estimate and the sub-step count it gives (the step divided by it),
+/// the finiteness of both copies' states and the divergence test. All are the lean forms of
+/// what adaptmc's kernel does at every step.
 #[target_feature(enable = "avx2,fma")]
-unsafe fn fly<const TWIN: bool, const METRICS: bool>(
+unsafe fn fly<const TWIN: bool, const METRICS: bool, const BOOK: bool>(
     c: &Consts,
     whole: [usize; 4],
     frac: [f64; 4],
@@ -370,8 +373,18 @@ unsafe fn fly<const TWIN: bool, const METRICS: bool>(
     let window_start = 0.25 * duration;
     let half_dt = s(0.5 * dt);
     let r = s(STEP_RAD);
+    let mut book = z;
+    let mut stiff_max = z;
+    let next_change = s(f64::INFINITY);
     for k in 0..=steps {
         let t = k as f64 * dt;
+        if BOOK {
+            // A plant change due in any lane?
+            let due = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(next_change.0, s(t).0));
+            if due != 0 {
+                book = book + s(1.0);
+            }
+        }
         let (u, up) = primary.control(c, r, k, &whole, fr);
         let y = &primary.y;
         let (x, m) = ([y[0], y[1], y[2]], [y[3], y[4], y[5]]);
@@ -438,13 +451,57 @@ unsafe fn fly<const TWIN: bool, const METRICS: bool>(
         if k == steps {
             break;
         }
-        primary.rk4(c, up, r, dt);
+        let mut h = dt;
+        if BOOK {
+            // adaptmc's stiffness estimate and sub-step count: sqrt(c |BᵀPB|) from ΦᵀΓΦ,
+            // the law's ν ΦᵀΓΦ |W| and the covariance's 2 η ΦᵀΓΦ, then n = ceil(dt ρ / limit).
+            let y = &primary.y;
+            let (x, g) = (
+                [y[0], y[1], y[2]],
+                [y[9], y[10], y[11], y[12], y[13], y[14]],
+            );
+            let p0 = g[2].fma(x[2], g[1].fma(x[1], g[0] * x[0]));
+            let p1 = g[4].fma(x[2], g[3].fma(x[1], g[1] * x[0]));
+            let p2 = g[5].fma(x[2], g[4].fma(x[1], g[2] * x[0]));
+            let pgp = x[2].fma(p2, x[1].fma(p1, x[0] * p0)).max(z);
+            let rho = s(0.5)
+                .max(V(_mm256_sqrt_pd((pgp * s(0.2)).0)))
+                .max(pgp * s(0.2 * 1.23))
+                .max(s(2.0 * ETA) * pgp);
+            stiff_max = stiff_max.max(rho);
+            let n = V(_mm256_ceil_pd(
+                V(_mm256_div_pd((s(dt) * rho).0, s(2.5).0)).0,
+            ))
+            .max(s(1.0));
+            let too = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(n.0, s(1e6).0));
+            if too != 0 {
+                book = book + s(1.0);
+            }
+            let most = (0..4).map(|i| n.lane(i)).fold(1.0, f64::max);
+            h = dt / most;
+        }
+        primary.rk4(c, up, r, h);
+        if BOOK {
+            // Finite states (a sum of FMAs by 0) and divergence (|x| > 10).
+            let mut sum = z;
+            for v in primary.y.iter().chain(twin.y.iter()) {
+                sum = v.fma(z, sum);
+            }
+            let bad = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NEQ_UQ>(sum.0, z.0));
+            let y = &primary.y;
+            let x2 = y[2].fma(y[2], y[1].fma(y[1], y[0] * y[0]));
+            let far =
+                _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(_mm256_sqrt_pd(x2.0), s(10.0).0));
+            if bad | far != 0 {
+                book = book + s(1.0);
+            }
+        }
         if TWIN {
             let (_, up_t) = twin.control(c, r, k, &whole, fr);
             twin.rk4(c, up_t, r, dt);
         }
     }
-    let mut rest = V(_mm256_loadu_pd(log_scale.as_ptr()));
+    let mut rest = V(_mm256_loadu_pd(log_scale.as_ptr())) + book + stiff_max;
     for p in peaks {
         rest = rest + p;
     }
@@ -465,26 +522,31 @@ unsafe fn fly<const TWIN: bool, const METRICS: bool>(
     std::array::from_fn(|i| (ise.lane(i), max_e.lane(i), rest.lane(i) + kept_sum))
 }
 
-/// Flies one block of up to 4 runs (delays as whole samples and a fraction) and sums its results.
-fn fly_block(
-    c: &Consts,
-    block: &[(usize, f64)],
+/// What a run flies beside the numba loop's work (the flags of the same names).
+#[derive(Clone, Copy)]
+struct Parts {
     twin: bool,
     metrics: bool,
-    steps: usize,
-    dt: f64,
-) -> f64 {
+    bookkeeping: bool,
+}
+
+/// Flies one block of up to 4 runs (delays as whole samples and a fraction) and sums its results.
+fn fly_block(c: &Consts, block: &[(usize, f64)], parts: Parts, steps: usize, dt: f64) -> f64 {
     let (mut whole, mut frac) = ([0; 4], [0.0; 4]);
     for (i, (w, f)) in block.iter().enumerate() {
         (whole[i], frac[i]) = (*w, *f);
     }
     // SAFETY: main found AVX2 and FMA before any block flies.
     let out = unsafe {
-        match (twin, metrics) {
-            (false, false) => fly::<false, false>(c, whole, frac, steps, dt),
-            (true, false) => fly::<true, false>(c, whole, frac, steps, dt),
-            (false, true) => fly::<false, true>(c, whole, frac, steps, dt),
-            (true, true) => fly::<true, true>(c, whole, frac, steps, dt),
+        match (parts.twin, parts.metrics, parts.bookkeeping) {
+            (false, false, false) => fly::<false, false, false>(c, whole, frac, steps, dt),
+            (true, false, false) => fly::<true, false, false>(c, whole, frac, steps, dt),
+            (false, true, false) => fly::<false, true, false>(c, whole, frac, steps, dt),
+            (true, true, false) => fly::<true, true, false>(c, whole, frac, steps, dt),
+            (false, false, true) => fly::<false, false, true>(c, whole, frac, steps, dt),
+            (true, false, true) => fly::<true, false, true>(c, whole, frac, steps, dt),
+            (false, true, true) => fly::<false, true, true>(c, whole, frac, steps, dt),
+            (true, true, true) => fly::<true, true, true>(c, whole, frac, steps, dt),
         }
     };
     out[..block.len()].iter().map(|(i, m, r)| i + m + r).sum()
@@ -495,7 +557,7 @@ fn main() {
     let mut threads = 2usize;
     let mut repeat = 3usize;
     let mut json = false;
-    let (mut twin, mut metrics) = (false, false);
+    let (mut twin, mut metrics, mut bookkeeping) = (false, false, false);
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = |name: &str| -> usize {
@@ -512,13 +574,15 @@ fn main() {
             "--json" => json = true,
             "--twin" => twin = true,
             "--metrics" => metrics = true,
+            "--bookkeeping" => bookkeeping = true,
             "--check" => {
                 let c = consts();
                 for ms in [0.0, 50.0] {
                     let samples: f64 = ms / 1e3 / 0.001;
                     let (w, f) = (samples.round() as usize, 0.0);
                     // SAFETY: checked by the caller's machine (AVX2 and FMA).
-                    let out = unsafe { fly::<false, false>(&c, [w; 4], [f; 4], 40_000, 0.001) };
+                    let out =
+                        unsafe { fly::<false, false, false>(&c, [w; 4], [f; 4], 40_000, 0.001) };
                     println!(
                         "check ocm-cov delay {ms} ms: ise_theta {:.12e}  max_abs_e {:.12e}",
                         out[0].0, out[0].1
@@ -527,7 +591,7 @@ fn main() {
                 return;
             }
             _ => {
-                eprintln!("usage: kernel-limit [--runs N] [--threads T] [--repeat R] [--twin] [--metrics] [--json] [--check]");
+                eprintln!("usage: kernel-limit [--runs N] [--threads T] [--repeat R] [--twin] [--metrics] [--bookkeeping] [--json] [--check]");
                 std::process::exit(2)
             }
         }
@@ -552,6 +616,11 @@ fn main() {
         })
         .collect();
     let blocks: Vec<&[(usize, f64)]> = delays.chunks(4).collect();
+    let parts = Parts {
+        twin,
+        metrics,
+        bookkeeping,
+    };
     let mut best = f64::INFINITY;
     let mut check = 0.0;
     for _ in 0..repeat {
@@ -565,7 +634,7 @@ fn main() {
                         loop {
                             let b = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                             let Some(block) = blocks.get(b) else { break };
-                            sum += fly_block(&c, block, twin, metrics, steps, dt);
+                            sum += fly_block(&c, block, parts, steps, dt);
                         }
                         sum
                     })
@@ -581,7 +650,7 @@ fn main() {
     let rate = (runs * steps * copies) as f64 / best;
     if json {
         println!(
-            "{{\"impl\": \"kernel-limit\", \"runs\": {runs}, \"steps\": {steps}, \"threads\": {threads}, \"twin\": {twin}, \"metrics\": {metrics}, \"wall_s\": {best}, \"run_steps_per_s\": {rate}, \"runs_per_s\": {}, \"check\": {}}}",
+            "{{\"impl\": \"kernel-limit\", \"runs\": {runs}, \"steps\": {steps}, \"threads\": {threads}, \"twin\": {twin}, \"metrics\": {metrics}, \"bookkeeping\": {bookkeeping}, \"wall_s\": {best}, \"run_steps_per_s\": {rate}, \"runs_per_s\": {}, \"check\": {}}}",
             runs as f64 / best,
             // A sum of every result, so that none is left uncomputed; null if not finite.
             if check.is_finite() { check.to_string() } else { "null".into() }
