@@ -206,13 +206,13 @@ fn rhs(c: &Consts, y: &State, up: V, r: V, out: &mut State) {
     out[14] = q2 * p2;
 }
 
-/// One copy of a loop in lanes: its state and its delay ring.
-struct Copy {
+/// One copy of a loop in lanes (the loop, or its twin): its state and its delay ring.
+struct Loop {
     y: State,
     ring: Vec<[f64; 4]>,
 }
 
-impl Copy {
+impl Loop {
     /// The control at step `k` (stored whole_i slots ahead in lane i's ring) and the delayed
     /// control the plant receives over the step.
     #[inline(always)]
@@ -341,11 +341,11 @@ unsafe fn fly<const TWIN: bool, const METRICS: bool, const BOOK: bool>(
     // The delay ring: lane i's control is stored whole_i slots ahead, so the delayed controls
     // of the block are one vector load (as adaptmc's kernel does).
     let len = (whole.iter().max().unwrap() + 2).next_power_of_two();
-    let mut primary = Copy {
+    let mut primary = Loop {
         y,
         ring: vec![[0.0f64; 4]; len],
     };
-    let mut twin = Copy {
+    let mut twin = Loop {
         y,
         ring: vec![[0.0f64; 4]; len],
     };
@@ -368,14 +368,17 @@ unsafe fn fly<const TWIN: bool, const METRICS: bool, const BOOK: bool>(
         energy_out: z,
     };
     let (mut hf_q, mut hf_u) = (filter(), filter());
-    let mut kept: Vec<[f64; 2]> = Vec::with_capacity(4 * steps / 4 + 4);
+    // Every fourth sample of 4 lanes: at most steps + 4 pairs.
+    let mut kept: Vec<[f64; 2]> = Vec::with_capacity(steps + 4);
     let duration = steps as f64 * dt;
     let window_start = 0.25 * duration;
     let half_dt = s(0.5 * dt);
     let r = s(STEP_RAD);
     let mut book = z;
     let mut stiff_max = z;
-    let next_change = s(f64::INFINITY);
+    // No plant changes here, but the test is made every step as adaptmc makes it: past the
+    // run's end, from its inputs, so that the compiler cannot fold it away.
+    let next_change = s(2.0 * duration);
     for k in 0..=steps {
         let t = k as f64 * dt;
         if BOOK {
@@ -439,7 +442,7 @@ unsafe fn fly<const TWIN: bool, const METRICS: bool, const BOOK: bool>(
             let far = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(ratio.0, s(1e3).0));
             let near = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(ratio.0, s(1e-3).0));
             if far | near != 0 {
-                let back = s(1.0) * V(_mm256_div_pd(s(1.0).0, ratio.0));
+                let back = V(_mm256_div_pd(s(1.0).0, ratio.0));
                 for i in 0..15 {
                     twin.y[i] = back.fma(twin.y[i] - primary.y[i], primary.y[i]);
                 }
