@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # One sitting of issue 8's speed comparison, interleaved so that the shared VM's drift hits
 # every side alike: ROUNDS rounds of `adaptmc bench --json` (the kernel), the numba peer
-# (scripts/numba-bench.sh --json), the lean lane kernel of the numba peer's work alone and with
-# a twin and the metrics (scripts/kernel-limit.sh --json [--twin --metrics], on x86-64 with
-# AVX2) and `adaptmc run campaigns/bench.toml`
+# (scripts/numba-bench.sh --json), the lean lane kernel of the numba peer's work alone, with a
+# twin and the metrics, and with adaptmc's per-step bookkeeping besides (scripts/kernel-limit.sh
+# --json [--twin --metrics [--bookkeeping]], on x86-64 with AVX2) and `adaptmc run
+# campaigns/bench.toml`
 # end to end (wall time of the whole command: sampling, flights, verdicts, Parquet), then the
 # best and the median of each and the ratios of the medians that the README's Speed section
 # quotes.
@@ -35,6 +36,7 @@ for round in $(seq "$rounds"); do
     if $limit; then
         "$here/kernel-limit.sh" --json >"$work/limit.$round.json"
         "$here/kernel-limit.sh" --json --twin --metrics >"$work/limit-all.$round.json"
+        "$here/kernel-limit.sh" --json --twin --metrics --bookkeeping >"$work/limit-book.$round.json"
     fi
     rm -rf "$work/run"
     start=$(date +%s.%N)
@@ -50,6 +52,7 @@ load = lambda name: [json.load(open(f"{work}/{name}.{r}.json")) for r in range(1
 bench, numba, run = load("bench"), load("numba"), load("run")
 limit = load("limit") if os.path.exists(f"{work}/limit.1.json") else None
 limit_all = load("limit-all") if limit else None
+limit_book = load("limit-book") if limit else None
 runs = bench[0]["runs"]
 steps = bench[0]["steps_per_run"]
 sides = {
@@ -62,6 +65,7 @@ sides = {
 if limit:
     sides["lean lane kernel of numba's work (no twin)"] = [(l["runs_per_s"], l["run_steps_per_s"]) for l in limit]
     sides["lean lane kernel, twin and metrics"] = [(l["runs_per_s"], l["run_steps_per_s"]) for l in limit_all]
+    sides["lean lane kernel, twin, metrics, bookkeeping"] = [(l["runs_per_s"], l["run_steps_per_s"]) for l in limit_book]
 print(f"{'':48s} {'runs/s best':>12s} {'median':>8s} {'run-steps/s best':>17s} {'median':>9s}")
 median = {}
 for name, values in sides.items():
@@ -72,7 +76,9 @@ k, n, e = (median[list(sides)[i]] for i in (0, 2, 3))
 print(f"\nmedians: kernel run-steps/s {k[1] / n[1]:.2f}x numba's; run end to end {e[0] / n[0]:.2f}x numba's runs/s, "
       f"taking {k[0] / e[0]:.2f}x the kernel's time for the same flights")
 if limit:
-    l, a = median[list(sides)[4]], median[list(sides)[5]]
+    l, a, b = (median[list(sides)[i]] for i in (4, 5, 6))
     print(f"lean lane kernel {l[1] / n[1]:.2f}x numba's run-steps/s, {a[1] / n[1]:.2f}x with a twin and the metrics "
           f"({a[0] / n[0]:.2f}x numba's runs/s); adaptmc's kernel {k[1] / a[1]:.2f}x the lean one's run-steps/s with both")
+    print(f"lean lane kernel with adaptmc's bookkeeping besides {b[1] / n[1]:.2f}x numba's run-steps/s "
+          f"({b[0] / n[0]:.2f}x numba's runs/s); adaptmc's kernel {k[1] / b[1]:.2f}x its run-steps/s")
 EOF
