@@ -7,6 +7,7 @@
 //! besides) can be judged, in the same sitting.
 //!
 //!     scripts/kernel-limit.sh [--runs N] [--threads T] [--repeat R] [--json]
+//!         [--twin] [--metrics] [--bookkeeping] [--general] [--check]
 //!
 //! Built with -C target-cpu=native (x86-64 with AVX2 and FMA).
 
@@ -174,8 +175,10 @@ fn solve3(a: &[[f64; 3]; 3], b: &[f64; 3]) -> [f64; 3] {
 /// x, xm, Θ and Γ's upper triangle (00, 01, 02, 11, 12, 22): 15 lane vectors.
 type State = [V; 15];
 
+/// The plant's and the reference model's derivatives into `out`, and what the law needs:
+/// s = Bᵀ P e, Θᵀ Φ and Γ Φ (Φ = x).
 #[inline(always)]
-fn rhs(c: &Consts, y: &State, up: V, r: V, out: &mut State) {
+fn plant(c: &Consts, y: &State, up: V, r: V, out: &mut State) -> (V, V, [V; 3]) {
     let s = V::s;
     let (x, m, t) = ([y[0], y[1], y[2]], [y[3], y[4], y[5]], [y[6], y[7], y[8]]);
     let g = [y[9], y[10], y[11], y[12], y[13], y[14]];
@@ -189,10 +192,17 @@ fn rhs(c: &Consts, y: &State, up: V, r: V, out: &mut State) {
     let e = [m[0] - x[0], m[1] - x[1], m[2] - x[2]];
     let pbe = s(c.pb[2]).fma(e[2], s(c.pb[1]).fma(e[1], s(c.pb[0]) * e[0]));
     let tx = t[2].fma(x[2], t[1].fma(x[1], t[0] * x[0]));
-    let gg = s(-c.nuw).fma(tx, pbe);
     let p0 = g[2].fma(x[2], g[1].fma(x[1], g[0] * x[0]));
     let p1 = g[4].fma(x[2], g[3].fma(x[1], g[1] * x[0]));
     let p2 = g[5].fma(x[2], g[4].fma(x[1], g[2] * x[0]));
+    (pbe, tx, [p0, p1, p2])
+}
+
+#[inline(always)]
+fn rhs(c: &Consts, y: &State, up: V, r: V, out: &mut State) {
+    let s = V::s;
+    let (pbe, tx, [p0, p1, p2]) = plant(c, y, up, r, out);
+    let gg = s(-c.nuw).fma(tx, pbe);
     let ng = s(0.0) - gg;
     out[6] = p0 * ng;
     out[7] = p1 * ng;
@@ -204,6 +214,57 @@ fn rhs(c: &Consts, y: &State, up: V, r: V, out: &mut State) {
     out[12] = q1 * p1;
     out[13] = q1 * p2;
     out[14] = q2 * p2;
+}
+
+/// adaptmc's per-lane law and gain parameters (`--general`): ν, η, β, the update's rate and
+/// the normalization's factor as lanes in memory, not constants folded into one another.
+#[derive(Clone, Copy)]
+struct LaneParams {
+    nu: V,
+    w: f64,
+    eta: V,
+    beta: V,
+    rate: V,
+    one: V,
+}
+
+/// The right-hand side with the law and gain in the general form adaptmc's derivative has
+/// (`--general`): the law's signal g = s - ν (w Θᵀ Φ), Θ̇ = ΓΦ (-(f g)) with the
+/// normalization's factor f (1 here), and Γ̇ = rate (-(η f (ΓΦ)_i) (ΓΦ)_j + β Γ_ij), every
+/// factor a lane of its own. A cost model of that generality: it rounds differently from
+/// [`rhs`], and `--check` flies [`rhs`].
+#[inline(always)]
+fn rhs_general(c: &Consts, lp: &LaneParams, y: &State, up: V, r: V, out: &mut State) {
+    let s = V::s;
+    let g = [y[9], y[10], y[11], y[12], y[13], y[14]];
+    let (pbe, tx, [p0, p1, p2]) = plant(c, y, up, r, out);
+    let sig = pbe - lp.nu * (s(lp.w) * tx);
+    let ng = s(0.0) - lp.one * sig;
+    out[6] = p0 * ng;
+    out[7] = p1 * ng;
+    out[8] = p2 * ng;
+    let weight = lp.eta * lp.one;
+    let (q0, q1, q2) = (
+        s(0.0) - weight * p0,
+        s(0.0) - weight * p1,
+        s(0.0) - weight * p2,
+    );
+    let rt = lp.rate;
+    out[9] = rt * q0.fma(p0, lp.beta * g[0]);
+    out[10] = rt * q0.fma(p1, lp.beta * g[1]);
+    out[11] = rt * q0.fma(p2, lp.beta * g[2]);
+    out[12] = rt * q1.fma(p1, lp.beta * g[3]);
+    out[13] = rt * q1.fma(p2, lp.beta * g[4]);
+    out[14] = rt * q2.fma(p2, lp.beta * g[5]);
+}
+
+#[inline(always)]
+fn eval<const GEN: bool>(c: &Consts, lp: &LaneParams, y: &State, up: V, r: V, out: &mut State) {
+    if GEN {
+        rhs_general(c, lp, y, up, r, out)
+    } else {
+        rhs(c, y, up, r, out)
+    }
 }
 
 /// One copy of a loop in lanes (the loop, or its twin): its state and its delay ring.
@@ -241,26 +302,26 @@ impl Loop {
 
     /// One classical RK4 step of dt with the delayed control `up` and the command `r` held.
     #[inline(always)]
-    fn rk4(&mut self, c: &Consts, up: V, r: V, dt: f64) {
+    fn rk4<const GEN: bool>(&mut self, c: &Consts, lp: &LaneParams, up: V, r: V, dt: f64) {
         let s = V::s;
         let z = s(0.0);
         let y = &mut self.y;
         let h = s(0.5 * dt);
         let (mut k1, mut k2, mut k3, mut k4) = ([z; 15], [z; 15], [z; 15], [z; 15]);
         let mut p = [z; 15];
-        rhs(c, y, up, r, &mut k1);
+        eval::<GEN>(c, lp, y, up, r, &mut k1);
         for i in 0..15 {
             p[i] = h.fma(k1[i], y[i]);
         }
-        rhs(c, &p, up, r, &mut k2);
+        eval::<GEN>(c, lp, &p, up, r, &mut k2);
         for i in 0..15 {
             p[i] = h.fma(k2[i], y[i]);
         }
-        rhs(c, &p, up, r, &mut k3);
+        eval::<GEN>(c, lp, &p, up, r, &mut k3);
         for i in 0..15 {
             p[i] = s(dt).fma(k3[i], y[i]);
         }
-        rhs(c, &p, up, r, &mut k4);
+        eval::<GEN>(c, lp, &p, up, r, &mut k4);
         for i in 0..15 {
             let sum = s(2.0).fma(k2[i] + k3[i], k1[i]) + k4[i];
             y[i] = s(dt / 6.0).fma(sum, y[i]);
@@ -323,9 +384,10 @@ impl HighPass {
 /// test's). With `BOOK`, each step also does adaptmc's bookkeeping: the check for a plant
 /// change, the stiffness estimate and the sub-step count it gives (the step divided by it),
 /// the finiteness of both copies' states and the divergence test. All are the lean forms of
-/// what adaptmc's kernel does at every step.
+/// what adaptmc's kernel does at every step. With `GEN`, both copies' right-hand sides take
+/// the law's and the gain's parameters in adaptmc's general form ([`rhs_general`]).
 #[target_feature(enable = "avx2,fma")]
-unsafe fn fly<const TWIN: bool, const METRICS: bool, const BOOK: bool>(
+unsafe fn fly<const TWIN: bool, const METRICS: bool, const BOOK: bool, const GEN: bool>(
     c: &Consts,
     whole: [usize; 4],
     frac: [f64; 4],
@@ -334,6 +396,14 @@ unsafe fn fly<const TWIN: bool, const METRICS: bool, const BOOK: bool>(
 ) -> [(f64, f64, f64); 4] {
     let s = V::s;
     let z = s(0.0);
+    let lp = std::hint::black_box(LaneParams {
+        nu: s(0.2),
+        w: c.nuw / 0.2,
+        eta: s(ETA),
+        beta: s(0.0),
+        rate: s(1.0),
+        one: s(1.0),
+    });
     let mut y: State = [z; 15];
     for k in [9, 12, 14] {
         y[k] = s(GAMMA0);
@@ -483,7 +553,7 @@ unsafe fn fly<const TWIN: bool, const METRICS: bool, const BOOK: bool>(
             let most = (0..4).map(|i| n.lane(i)).fold(1.0, f64::max);
             h = dt / most;
         }
-        primary.rk4(c, up, r, h);
+        primary.rk4::<GEN>(c, &lp, up, r, h);
         if BOOK {
             // Finite states (a sum of FMAs by 0) and divergence (|x| > 10).
             let mut sum = z;
@@ -501,7 +571,7 @@ unsafe fn fly<const TWIN: bool, const METRICS: bool, const BOOK: bool>(
         }
         if TWIN {
             let (_, up_t) = twin.control(c, r, k, &whole, fr);
-            twin.rk4(c, up_t, r, dt);
+            twin.rk4::<GEN>(c, &lp, up_t, r, dt);
         }
     }
     let mut rest = V(_mm256_loadu_pd(log_scale.as_ptr())) + book + stiff_max;
@@ -531,6 +601,7 @@ struct Parts {
     twin: bool,
     metrics: bool,
     bookkeeping: bool,
+    general: bool,
 }
 
 /// Flies one block of up to 4 runs (delays as whole samples and a fraction) and sums its results.
@@ -542,14 +613,17 @@ fn fly_block(c: &Consts, block: &[(usize, f64)], parts: Parts, steps: usize, dt:
     // SAFETY: main found AVX2 and FMA before any block flies.
     let out = unsafe {
         match (parts.twin, parts.metrics, parts.bookkeeping) {
-            (false, false, false) => fly::<false, false, false>(c, whole, frac, steps, dt),
-            (true, false, false) => fly::<true, false, false>(c, whole, frac, steps, dt),
-            (false, true, false) => fly::<false, true, false>(c, whole, frac, steps, dt),
-            (true, true, false) => fly::<true, true, false>(c, whole, frac, steps, dt),
-            (false, false, true) => fly::<false, false, true>(c, whole, frac, steps, dt),
-            (true, false, true) => fly::<true, false, true>(c, whole, frac, steps, dt),
-            (false, true, true) => fly::<false, true, true>(c, whole, frac, steps, dt),
-            (true, true, true) => fly::<true, true, true>(c, whole, frac, steps, dt),
+            (false, false, false) => fly::<false, false, false, false>(c, whole, frac, steps, dt),
+            (true, false, false) => fly::<true, false, false, false>(c, whole, frac, steps, dt),
+            (false, true, false) => fly::<false, true, false, false>(c, whole, frac, steps, dt),
+            (true, true, false) => fly::<true, true, false, false>(c, whole, frac, steps, dt),
+            (false, false, true) => fly::<false, false, true, false>(c, whole, frac, steps, dt),
+            (true, false, true) => fly::<true, false, true, false>(c, whole, frac, steps, dt),
+            (false, true, true) => fly::<false, true, true, false>(c, whole, frac, steps, dt),
+            (true, true, true) if parts.general => {
+                fly::<true, true, true, true>(c, whole, frac, steps, dt)
+            }
+            (true, true, true) => fly::<true, true, true, false>(c, whole, frac, steps, dt),
         }
     };
     out[..block.len()].iter().map(|(i, m, r)| i + m + r).sum()
@@ -561,6 +635,7 @@ fn main() {
     let mut repeat = 3usize;
     let mut json = false;
     let (mut twin, mut metrics, mut bookkeeping) = (false, false, false);
+    let mut general = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = |name: &str| -> usize {
@@ -578,14 +653,16 @@ fn main() {
             "--twin" => twin = true,
             "--metrics" => metrics = true,
             "--bookkeeping" => bookkeeping = true,
+            "--general" => general = true,
             "--check" => {
                 let c = consts();
                 for ms in [0.0, 50.0] {
                     let samples: f64 = ms / 1e3 / 0.001;
                     let (w, f) = (samples.round() as usize, 0.0);
                     // SAFETY: checked by the caller's machine (AVX2 and FMA).
-                    let out =
-                        unsafe { fly::<false, false, false>(&c, [w; 4], [f; 4], 40_000, 0.001) };
+                    let out = unsafe {
+                        fly::<false, false, false, false>(&c, [w; 4], [f; 4], 40_000, 0.001)
+                    };
                     println!(
                         "check ocm-cov delay {ms} ms: ise_theta {:.12e}  max_abs_e {:.12e}",
                         out[0].0, out[0].1
@@ -594,10 +671,14 @@ fn main() {
                 return;
             }
             _ => {
-                eprintln!("usage: kernel-limit [--runs N] [--threads T] [--repeat R] [--twin] [--metrics] [--bookkeeping] [--json] [--check]");
+                eprintln!("usage: kernel-limit [--runs N] [--threads T] [--repeat R] [--twin] [--metrics] [--bookkeeping] [--general] [--json] [--check]");
                 std::process::exit(2)
             }
         }
+    }
+    if general && !(twin && metrics && bookkeeping) {
+        eprintln!("kernel-limit: --general is a form of the whole work: give it with --twin --metrics --bookkeeping");
+        std::process::exit(2)
     }
     if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
         eprintln!("kernel-limit: needs an x86-64 with AVX2 and FMA");
@@ -623,6 +704,7 @@ fn main() {
         twin,
         metrics,
         bookkeeping,
+        general,
     };
     let mut best = f64::INFINITY;
     let mut check = 0.0;

@@ -364,9 +364,9 @@ impl<const W: usize, const M: usize, const G: usize> Sym<W, M, G> {
         G
     };
 
-    /// Where entry (i, j), i ≤ j, is kept.
+    /// Where entry (i, j) (or (j, i)) is kept, as [`Sym::entry`] counts.
     #[inline(always)]
-    const fn index(i: usize, j: usize) -> usize {
+    pub const fn entry_of(i: usize, j: usize) -> usize {
         let (a, b) = if i <= j { (i, j) } else { (j, i) };
         // Row a starts after the a rows above it, of M, M - 1, ... entries.
         a * M - (a * a - a) / 2 + (b - a)
@@ -379,7 +379,7 @@ impl<const W: usize, const M: usize, const G: usize> Sym<W, M, G> {
         let _ = Self::LEN;
         let mut s = Sym([Lanes::splat(0.0); G]);
         for i in 0..M {
-            s.0[Self::index(i, i)] = v;
+            s.0[Self::entry_of(i, i)] = v;
         }
         s
     }
@@ -387,7 +387,7 @@ impl<const W: usize, const M: usize, const G: usize> Sym<W, M, G> {
     /// Entry (i, j), either side of the diagonal.
     #[inline(always)]
     pub fn at(&self, i: usize, j: usize) -> Lanes<W> {
-        self.0[Self::index(i, j)]
+        self.0[Self::entry_of(i, j)]
     }
 
     /// Calls `f` on each kept entry.
@@ -402,12 +402,6 @@ impl<const W: usize, const M: usize, const G: usize> Sym<W, M, G> {
     #[inline(always)]
     pub fn entry(&mut self, k: usize) -> &mut Lanes<W> {
         &mut self.0[k]
-    }
-
-    /// Where entry (i, j) is kept, as [`Sym::entry`] counts.
-    #[inline(always)]
-    pub const fn entry_of(i: usize, j: usize) -> usize {
-        Self::index(i, j)
     }
 
     /// The kept entries.
@@ -564,10 +558,13 @@ mod tests {
         for i in 0..4 {
             for j in i..4 {
                 assert!(
-                    seen.insert(Sym::<2, 4, 10>::index(i, j)),
+                    seen.insert(Sym::<2, 4, 10>::entry_of(i, j)),
                     "({i}, {j}) shares a slot"
                 );
-                assert_eq!(Sym::<2, 4, 10>::index(i, j), Sym::<2, 4, 10>::index(j, i));
+                assert_eq!(
+                    Sym::<2, 4, 10>::entry_of(i, j),
+                    Sym::<2, 4, 10>::entry_of(j, i)
+                );
             }
         }
         assert_eq!(
