@@ -225,7 +225,8 @@ struct LaneParams {
     eta: V,
     beta: V,
     rate: V,
-    one: V,
+    /// The normalization's factor 1 / (1 + Φᵀ R Φ), 1 here.
+    factor: V,
 }
 
 /// The right-hand side with the law and gain in the general form adaptmc's derivative has
@@ -239,11 +240,11 @@ fn rhs_general(c: &Consts, lp: &LaneParams, y: &State, up: V, r: V, out: &mut St
     let g = [y[9], y[10], y[11], y[12], y[13], y[14]];
     let (pbe, tx, [p0, p1, p2]) = plant(c, y, up, r, out);
     let sig = pbe - lp.nu * (s(lp.w) * tx);
-    let ng = s(0.0) - lp.one * sig;
+    let ng = s(0.0) - lp.factor * sig;
     out[6] = p0 * ng;
     out[7] = p1 * ng;
     out[8] = p2 * ng;
-    let weight = lp.eta * lp.one;
+    let weight = lp.eta * lp.factor;
     let (q0, q1, q2) = (
         s(0.0) - weight * p0,
         s(0.0) - weight * p1,
@@ -402,7 +403,7 @@ unsafe fn fly<const TWIN: bool, const METRICS: bool, const BOOK: bool, const GEN
         eta: s(ETA),
         beta: s(0.0),
         rate: s(1.0),
-        one: s(1.0),
+        factor: s(1.0),
     });
     let mut y: State = [z; 15];
     for k in [9, 12, 14] {
