@@ -2,8 +2,9 @@
 # One sitting of issue 8's speed comparison, interleaved so that the shared VM's drift hits
 # every side alike: ROUNDS rounds of `adaptmc bench --json` (the kernel), the numba peer
 # (scripts/numba-bench.sh --json), the lean lane kernel of the numba peer's work alone, with a
-# twin and the metrics, and with adaptmc's per-step bookkeeping besides (scripts/kernel-limit.sh
-# --json [--twin --metrics [--bookkeeping]], on x86-64 with AVX2) and `adaptmc run
+# twin and the metrics, with adaptmc's per-step bookkeeping besides, and with the law's and
+# gain's parameters in adaptmc's general form too (scripts/kernel-limit.sh --json [--twin
+# --metrics [--bookkeeping [--general]]], on x86-64 with AVX2) and `adaptmc run
 # campaigns/bench.toml`
 # end to end (wall time of the whole command: sampling, flights, verdicts, Parquet), then the
 # best and the median of each and the ratios of the medians that the README's Speed section
@@ -37,6 +38,7 @@ for round in $(seq "$rounds"); do
         "$here/kernel-limit.sh" --json >"$work/limit.$round.json"
         "$here/kernel-limit.sh" --json --twin --metrics >"$work/limit-all.$round.json"
         "$here/kernel-limit.sh" --json --twin --metrics --bookkeeping >"$work/limit-book.$round.json"
+        "$here/kernel-limit.sh" --json --twin --metrics --bookkeeping --general >"$work/limit-gen.$round.json"
     fi
     rm -rf "$work/run"
     start=$(date +%s.%N)
@@ -53,6 +55,7 @@ bench, numba, run = load("bench"), load("numba"), load("run")
 limit = load("limit") if os.path.exists(f"{work}/limit.1.json") else None
 limit_all = load("limit-all") if limit else None
 limit_book = load("limit-book") if limit else None
+limit_gen = load("limit-gen") if limit else None
 runs = bench[0]["runs"]
 steps = bench[0]["steps_per_run"]
 sides = {
@@ -66,6 +69,7 @@ if limit:
     sides["lean lane kernel of numba's work (no twin)"] = [(l["runs_per_s"], l["run_steps_per_s"]) for l in limit]
     sides["lean lane kernel, twin and metrics"] = [(l["runs_per_s"], l["run_steps_per_s"]) for l in limit_all]
     sides["lean lane kernel, twin, metrics, bookkeeping"] = [(l["runs_per_s"], l["run_steps_per_s"]) for l in limit_book]
+    sides["lean lane kernel, all that, general parameters"] = [(l["runs_per_s"], l["run_steps_per_s"]) for l in limit_gen]
 print(f"{'':48s} {'runs/s best':>12s} {'median':>8s} {'run-steps/s best':>17s} {'median':>9s}")
 median = {}
 for name, values in sides.items():
@@ -76,9 +80,11 @@ k, n, e = (median[list(sides)[i]] for i in (0, 2, 3))
 print(f"\nmedians: kernel run-steps/s {k[1] / n[1]:.2f}x numba's; run end to end {e[0] / n[0]:.2f}x numba's runs/s, "
       f"taking {k[0] / e[0]:.2f}x the kernel's time for the same flights")
 if limit:
-    l, a, b = (median[list(sides)[i]] for i in (4, 5, 6))
+    l, a, b, g = (median[list(sides)[i]] for i in (4, 5, 6, 7))
     print(f"lean lane kernel {l[1] / n[1]:.2f}x numba's run-steps/s, {a[1] / n[1]:.2f}x with a twin and the metrics "
           f"({a[0] / n[0]:.2f}x numba's runs/s); adaptmc's kernel {k[1] / a[1]:.2f}x the lean one's run-steps/s with both")
     print(f"lean lane kernel with adaptmc's bookkeeping besides {b[1] / n[1]:.2f}x numba's run-steps/s "
           f"({b[0] / n[0]:.2f}x numba's runs/s); adaptmc's kernel {k[1] / b[1]:.2f}x its run-steps/s")
+    print(f"lean lane kernel of all that with adaptmc's per-lane law and gain parameters {g[1] / n[1]:.2f}x numba's "
+          f"run-steps/s ({g[0] / n[0]:.2f}x numba's runs/s); adaptmc's kernel {k[1] / g[1]:.2f}x its run-steps/s")
 EOF
