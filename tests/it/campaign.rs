@@ -9,18 +9,13 @@ use arrow::array::{Array, BooleanArray, Float64Array, Int64Array, RecordBatch, S
 use parquet::basic::Encoding;
 use parquet::file::reader::{FileReader, SerializedFileReader};
 
-use crate::support::{adaptmc, adaptmc_json, column, parts, read, read_runs};
-
-const SMOKE: &str = "campaigns/smoke.toml";
+use crate::support::{
+    SMOKE, SMOKE_CONTROLLERS, adaptmc, adaptmc_json, column, parts, read, read_runs, run_campaign,
+};
 
 /// Runs `campaign` into a new directory under `root` with extra flags; returns the directory.
 fn run(root: &Path, name: &str, campaign: &str, extra: &[&str]) -> PathBuf {
-    let out = root.join(name);
-    let mut args = vec!["run", campaign, "--out", out.to_str().unwrap(), "--quiet"];
-    args.extend_from_slice(extra);
-    let o = adaptmc(&args);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    out
+    run_campaign(campaign, &root.join(name), extra)
 }
 
 #[test]
@@ -28,14 +23,7 @@ fn runs_table_has_the_schema_rows_and_values() {
     let dir = tempfile::tempdir().unwrap();
     let out = run(dir.path(), "a", SMOKE, &["--samples", "12"]);
     let runs = read_runs(&out);
-    let controllers = [
-        "none",
-        "mrac",
-        "ocm",
-        "ocm-cov",
-        "ocm-cov-beta0.5",
-        "ocm-norm",
-    ];
+    let controllers = SMOKE_CONTROLLERS;
     assert_eq!(runs.num_rows(), 12 * controllers.len());
 
     let schema = runs.schema();

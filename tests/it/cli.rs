@@ -1,6 +1,6 @@
 //! The command line as users call it: outputs, determinism, and errors for bad flags.
 
-use crate::support::{adaptmc, adaptmc_json};
+use crate::support::{SMOKE, adaptmc, adaptmc_json, run_campaign};
 
 #[test]
 fn simulate_json_has_the_documented_fields_and_is_stable() {
@@ -328,17 +328,7 @@ fn into_closed_pipe(args: &[&str], lines: usize) -> (std::process::ExitStatus, S
 fn output_into_a_closed_pipe_ends_quietly() {
     use std::os::unix::process::ExitStatusExt;
     let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    let o = adaptmc(&[
-        "run",
-        "campaigns/smoke.toml",
-        "--samples",
-        "2",
-        "--out",
-        run.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run = run_campaign(SMOKE, &dir.path().join("run"), &["--samples", "2"]);
     let run = run.to_str().unwrap();
     let simulate = ["simulate", "--controller", "ocm-cov", "--duration-s", "2"];
     let commands: [&[&str]; 5] = [

@@ -2,17 +2,10 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::support::{adaptmc, adaptmc_json};
-
-const SMOKE: &str = "campaigns/smoke.toml";
+use crate::support::{SMOKE, adaptmc, adaptmc_json, run_campaign};
 
 fn run_smoke(root: &Path, name: &str, extra: &[&str]) -> PathBuf {
-    let out = root.join(name);
-    let mut args = vec!["run", SMOKE, "--out", out.to_str().unwrap(), "--quiet"];
-    args.extend_from_slice(extra);
-    let o = adaptmc(&args);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    out
+    run_campaign(SMOKE, &root.join(name), extra)
 }
 
 fn rules(root: &Path, text: &str) -> PathBuf {
@@ -226,15 +219,7 @@ fn regression_against_a_baseline_is_an_exact_test() {
         1,
     );
     std::fs::write(&worse, text_worse).unwrap();
-    let out = dir.path().join("worse-run");
-    let o = adaptmc(&[
-        "run",
-        worse.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success());
+    let out = run_campaign(worse.to_str().unwrap(), &dir.path().join("worse-run"), &[]);
     // Its campaign file differs from the baseline's: refused unless asked for.
     let (code, _) = gate(&out, &r, &["--baseline", base.to_str().unwrap()]);
     assert_eq!(code, Some(2));
@@ -369,17 +354,11 @@ fn a_foreign_or_partial_baseline_is_refused() {
     assert!(smoke.contains(from), "the smoke campaign disperses Θ* so");
     let other = dir.path().join("other-theta.toml");
     std::fs::write(&other, smoke.replace(from, &from.replace("0.5", "0.6"))).unwrap();
-    let moved = dir.path().join("moved");
-    let o = adaptmc(&[
-        "run",
+    let moved = run_campaign(
         other.to_str().unwrap(),
-        "--samples",
-        "10",
-        "--out",
-        moved.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        &dir.path().join("moved"),
+        &["--samples", "10"],
+    );
     let o = adaptmc(&[
         "gate",
         moved.to_str().unwrap(),
@@ -416,19 +395,11 @@ fn a_foreign_or_partial_baseline_is_refused() {
         "{stderr}"
     );
     // A partial run (one shard of two) is no baseline.
-    let partial = dir.path().join("partial");
-    let o = adaptmc(&[
-        "run",
-        SMOKE,
-        "--samples",
-        "10",
-        "--shard",
-        "0/2",
-        "--out",
-        partial.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let partial = run_smoke(
+        dir.path(),
+        "partial",
+        &["--samples", "10", "--shard", "0/2"],
+    );
     let o = adaptmc(&[
         "gate",
         now.to_str().unwrap(),

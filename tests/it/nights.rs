@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::process::Output;
 
-const SMOKE: &str = "campaigns/smoke.toml";
+use crate::support::SMOKE;
 
 /// Runs adaptmc in `root` (a temporary directory holding campaigns/ and results/).
 fn adaptmc_in(root: &Path, args: &[&str]) -> Output {
@@ -24,7 +24,7 @@ fn root_with_smoke(smoke: Option<&str>) -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
     std::fs::create_dir(dir.path().join("campaigns")).unwrap();
     let text = smoke.map_or_else(|| std::fs::read_to_string(SMOKE).unwrap(), str::to_string);
-    std::fs::write(dir.path().join("campaigns/smoke.toml"), text).unwrap();
+    std::fs::write(dir.path().join(SMOKE), text).unwrap();
     dir
 }
 

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::support::adaptmc;
+use crate::support::{SMOKE, SMOKE_CONTROLLERS, adaptmc, run_campaign};
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
@@ -117,17 +117,7 @@ fn simulate_plots_the_run_with_its_events() {
 /// A smoke run of 12 scenarios, gated, in a temporary directory.
 fn gated_run() -> (tempfile::TempDir, std::path::PathBuf) {
     let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    let o = adaptmc(&[
-        "run",
-        "campaigns/smoke.toml",
-        "--samples",
-        "12",
-        "--out",
-        run.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    let run = run_campaign(SMOKE, &dir.path().join("run"), &["--samples", "12"]);
     let o = adaptmc(&["gate", run.to_str().unwrap()]);
     assert!(o.status.code().unwrap() <= 1, "{}", text(&o.stderr));
     (dir, run)
@@ -152,14 +142,7 @@ fn report_shows_the_run_in_one_self_contained_file() {
     );
     // Every figure is an image with its own words.
     let figures = html.matches("<figure").count();
-    let controllers = [
-        "none",
-        "mrac",
-        "ocm",
-        "ocm-cov",
-        "ocm-cov-beta0.5",
-        "ocm-norm",
-    ];
+    let controllers = SMOKE_CONTROLLERS;
     // Failure rates, the tracking error's distribution (smoke searches no delay margins), a
     // map a controller, three worst scenarios.
     assert_eq!(figures, 1 + 1 + controllers.len() + 3, "figures");
@@ -294,7 +277,7 @@ fn nightly_writes_a_report_that_links_the_previous_night() {
 #[test]
 fn report_of_a_campaign_with_delay_margins_shows_their_distribution() {
     let dir = tempfile::tempdir().unwrap();
-    let smoke = std::fs::read_to_string("campaigns/smoke.toml").unwrap();
+    let smoke = std::fs::read_to_string(SMOKE).unwrap();
     let short = smoke.replace("duration_s = 20.0", "duration_s = 8.0");
     assert_ne!(short, smoke);
     let file = dir.path().join("margins.toml");
@@ -305,17 +288,11 @@ fn report_of_a_campaign_with_delay_margins_shows_their_distribution() {
         ),
     )
     .unwrap();
-    let run = dir.path().join("run");
-    let o = adaptmc(&[
-        "run",
+    let run = run_campaign(
         file.to_str().unwrap(),
-        "--samples",
-        "4",
-        "--out",
-        run.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
+        &dir.path().join("run"),
+        &["--samples", "4"],
+    );
     let o = adaptmc(&[
         "report",
         run.to_str().unwrap(),

@@ -9,7 +9,7 @@
 
 use std::path::Path;
 
-use crate::support::adaptmc;
+use crate::support::{adaptmc, run_campaign};
 
 /// A fenced code block of a Markdown file.
 struct Block {
@@ -90,18 +90,11 @@ fn every_toml_block_of_the_readme_loads_as_what_it_is() {
             validates(&path);
         } else if table.keys().all(|k| k == "gate") && !table.is_empty() {
             let run = run.get_or_insert_with(|| {
-                let out = dir.path().join("paper");
-                let o = adaptmc(&[
-                    "run",
+                run_campaign(
                     "campaigns/paper.toml",
-                    "--samples",
-                    "2",
-                    "--out",
-                    out.to_str().unwrap(),
-                    "--quiet",
-                ]);
-                assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-                out
+                    &dir.path().join("paper"),
+                    &["--samples", "2"],
+                )
             });
             let run = run.to_str().unwrap();
             let rules = path.to_str().unwrap();

@@ -9,7 +9,7 @@ use std::time::Duration;
 use arrow::array::{Array, Int64Array, RecordBatch, StringArray};
 use arrow::compute::concat_batches;
 
-use crate::support::{adaptmc, column, parts, read};
+use crate::support::{adaptmc, column, parts, read, run_campaign};
 
 /// A campaign of two controllers whose runs take about a second on two cores, in parts of 256
 /// scenarios (700 scenarios: three parts).
@@ -67,20 +67,7 @@ fn start(file: &Path, out: &Path, extra: &[&str]) -> Child {
 }
 
 fn run_ok(file: &Path, out: &Path, extra: &[&str]) {
-    let mut args = vec![
-        "run",
-        file.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    args.push("--quiet");
-    let o = adaptmc(&args);
-    assert!(
-        o.status.success(),
-        "adaptmc {args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    run_campaign(file.to_str().unwrap(), out, extra);
 }
 
 fn signal(child: &Child, name: &str) {

@@ -12,7 +12,7 @@ use parquet::basic::{Compression, GzipLevel, ZstdLevel};
 use parquet::file::properties::WriterProperties;
 use sha2::{Digest, Sha256};
 
-use crate::support::{adaptmc, read};
+use crate::support::{SMOKE, SMOKE_CONTROLLERS, adaptmc, read, run_campaign};
 
 fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
@@ -84,17 +84,7 @@ fn rewrite(from: &Path, to: &Path, codec: Compression) {
 #[test]
 fn a_runs_table_rewritten_in_another_codec_and_encoding_reads_the_same() {
     let dir = tempfile::tempdir().unwrap();
-    let original = dir.path().join("original");
-    let o = adaptmc(&[
-        "run",
-        "campaigns/smoke.toml",
-        "--samples",
-        "3",
-        "--out",
-        original.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let original = run_campaign(SMOKE, &dir.path().join("original"), &["--samples", "3"]);
     let rules = dir.path().join("rules.toml");
     std::fs::write(
         &rules,
@@ -140,14 +130,7 @@ fn a_runs_table_rewritten_in_another_codec_and_encoding_reads_the_same() {
             "{name} as the baseline"
         );
         for scenario in ["0", "1", "2"] {
-            for controller in [
-                "none",
-                "mrac",
-                "ocm",
-                "ocm-cov",
-                "ocm-cov-beta0.5",
-                "ocm-norm",
-            ] {
+            for controller in SMOKE_CONTROLLERS {
                 let o = adaptmc(&[
                     "replay",
                     copy.to_str().unwrap(),

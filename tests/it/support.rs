@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests.
 
 use std::fs::File;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use arrow::array::RecordBatch;
@@ -14,6 +14,33 @@ pub fn adaptmc(args: &[&str]) -> Output {
         .args(args)
         .output()
         .expect("the adaptmc binary runs")
+}
+
+/// The campaign the tests fly most: every controller of the paper, 20 s.
+pub const SMOKE: &str = "campaigns/smoke.toml";
+
+/// The smoke campaign's controllers, in its file's order.
+pub const SMOKE_CONTROLLERS: [&str; 6] = [
+    "none",
+    "mrac",
+    "ocm",
+    "ocm-cov",
+    "ocm-cov-beta0.5",
+    "ocm-norm",
+];
+
+/// Runs the campaign file `campaign` into `out` quietly with `extra` flags, expects success,
+/// and returns `out`.
+pub fn run_campaign(campaign: &str, out: &Path, extra: &[&str]) -> PathBuf {
+    let mut args = vec!["run", campaign, "--out", out.to_str().unwrap(), "--quiet"];
+    args.extend_from_slice(extra);
+    let o = adaptmc(&args);
+    assert!(
+        o.status.success(),
+        "adaptmc {args:?} failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    out.to_path_buf()
 }
 
 /// Runs adaptmc, expects success and parses its standard output as JSON.

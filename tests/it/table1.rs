@@ -2,7 +2,7 @@
 
 use arrow::array::{Array, Float64Array, StringArray};
 
-use crate::support::{adaptmc_json, column, read_runs};
+use crate::support::{adaptmc_json, column, read_runs, run_campaign};
 
 #[test]
 fn table1_pins_what_is_known() {
@@ -80,15 +80,7 @@ fn a_campaign_fixed_at_the_paper_point_gives_the_table1_margins() {
     );
     let path = dir.path().join("paper-point.toml");
     std::fs::write(&path, campaign).unwrap();
-    let out = dir.path().join("run");
-    let o = crate::support::adaptmc(&[
-        "run",
-        path.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = run_campaign(path.to_str().unwrap(), &dir.path().join("run"), &[]);
     let table = adaptmc_json(&["reproduce", "table1", "--json"]);
     let batch = read_runs(&out);
     let names = column::<StringArray>(&batch, "controller");
