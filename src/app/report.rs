@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use arrow::array::{Array, StringArray};
 
 use super::EXIT_OK;
 use super::replay::campaign_of;
@@ -14,7 +13,7 @@ use crate::report::{Report, Worst, html};
 use crate::run::{fly_one, open_complete};
 use crate::summary::METRICS;
 use crate::table::Trace;
-use crate::table::read::{RunsTable, column, read_columns};
+use crate::table::read::RunsTable;
 use crate::table::runs::COLUMNS;
 
 /// The report's file in the run directory unless `--out` names another.
@@ -57,13 +56,13 @@ pub fn render(args: &ReportArgs) -> Result<String> {
     let map = map_columns(args.map.as_deref(), &runs)?;
     let summaries = crate::table::summary::read(&dir.join("summary.parquet"))?;
     let comparisons = crate::table::summary::read_comparisons(&dir.join("comparisons.parquet"))?;
-    let outcomes = read_outcomes(&parts)?;
     let gate = read_gate(dir)?;
     let campaign = campaign_of(dir, &manifest)?;
     let campaign_path = dir.join("campaign.toml");
     let campaign_text = std::fs::read_to_string(&campaign_path)
         .with_context(|| format!("reading {}", campaign_path.display()))?;
     let rows = read_rows(&parts, &args.worst_by)?;
+    let outcomes: Vec<String> = rows.iter().map(|r| r.outcome.clone()).collect();
     let sampler = campaign.sampler()?;
     let plant = &campaign.model.plant;
     let worst = worst(&rows, &args.worst_by, args.worst)
@@ -151,24 +150,4 @@ fn map_columns(map: Option<&str>, runs: &RunsTable) -> Result<(String, String)> 
         }
     }
     Ok((x.to_string(), y.to_string()))
-}
-
-/// Every row's outcome, in the runs table's order.
-fn read_outcomes(parts: &[PathBuf]) -> Result<Vec<String>> {
-    let mut out = Vec::new();
-    for path in parts {
-        read_columns(path, &["outcome"], |b| {
-            let outcome = column::<StringArray>(b, "outcome")?;
-            out.extend((0..b.num_rows()).map(|i| {
-                if outcome.is_valid(i) {
-                    outcome.value(i).to_string()
-                } else {
-                    "-".to_string()
-                }
-            }));
-            Ok(())
-        })
-        .with_context(|| format!("reading {}", path.display()))?;
-    }
-    Ok(out)
 }
