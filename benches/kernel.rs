@@ -33,7 +33,7 @@ fn kernel(c: &mut Criterion) {
     group.throughput(Throughput::Elements(2 * 64 * config.steps() as u64));
     group.bench_function("preferred", |b| b.iter(|| measure_all(&flights, &config)));
     group.bench_function("portable", |b| {
-        b.iter(|| measure_all_on(Isa::Portable, &flights, &config))
+        b.iter(|| measure_all_on(Isa::portable(), &flights, &config))
     });
     group.finish();
 }

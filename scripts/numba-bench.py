@@ -12,7 +12,7 @@ here), no verdict and no other metric: per run only ISE_theta = int (theta_m - t
 (trapezoid) and max |e_i| over time and states, e = xm - x. Compilation is excluded (a warm-up
 run compiles first); the time is the best of --repeat runs, by time.perf_counter.
 
-The loop is the one src/sim/closed_loop.rs and src/sim/dynamics.rs integrate, with the state
+The loop is the one src/sim/kernel/ integrates (rhs.rs, step.rs, block.rs), with the state
 (x, xm, Theta, and Gamma as its full 3 x 3 matrix, 18 numbers) held as scalars:
   plant      xdot  = A x + B (u(t - td) + Theta*^T x)        Phi(x) = x
   reference  xmdot = Am xm + Bm r,   Am = A - B Kx, Bm = B kr

@@ -78,8 +78,8 @@ pub enum Command {
     /// with their traces and replay commands, the campaign file and provenance.
     Report(ReportArgs),
     /// Time the simulator: run-steps per second of the batched kernel on all threads and on
-    /// one, and of the scalar reference, on one controller at one delay (40 s at 1 ms, RK4,
-    /// every metric of the runs table).
+    /// one, and of the same loop on blocks of one lane, on one controller at one delay (40 s at
+    /// 1 ms, RK4, every metric of the runs table).
     Bench(BenchArgs),
 }
 
@@ -91,7 +91,7 @@ pub struct BenchArgs {
     /// Input time delay of every run (ms).
     #[arg(long, default_value_t = 50.0, value_parser = non_negative, allow_negative_numbers = true)]
     pub delay_ms: f64,
-    /// Runs flown by the kernel (the scalar reference flies a sixteenth, at least 8).
+    /// Runs flown by the kernel (blocks of one lane fly a sixteenth, at least 8).
     #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub runs: u64,
     /// Worker threads [default: all cores].
@@ -101,7 +101,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=100))]
     pub repeat: u64,
     /// Instruction set of the kernel: avx512 (8 lanes), avx2 (4) or portable (2) [default: the
-    /// widest the machine has, as campaigns use].
+    /// widest the machine has, as campaigns use; ADAPTMC_ISA narrows it for every command].
     #[arg(long)]
     pub isa: Option<String>,
     /// Print one JSON object instead of a table.

@@ -7,6 +7,10 @@ use clap::Parser;
 fn main() -> ExitCode {
     end_quietly_on_a_closed_pipe();
     let cli = adaptmc::cli::Cli::parse();
+    if let Err(e) = adaptmc::sim::kernel::Isa::from_env() {
+        eprintln!("error: {}: {e}", adaptmc::sim::kernel::ISA_VARIABLE);
+        return ExitCode::from(adaptmc::app::EXIT_ERROR);
+    }
     match adaptmc::app::run(cli) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {

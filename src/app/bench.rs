@@ -1,5 +1,6 @@
 //! `adaptmc bench`: run-steps per second of the batched kernel (all threads, one thread) and
-//! of the scalar reference, on the same flights, with every metric of the runs table.
+//! of the same loop on blocks of one lane, on the same flights, with every metric of the runs
+//! table.
 //!
 //! A run-step is one step of dt that the simulator advances one closed loop by; each run also
 //! flies its twin (the verdict's perturbed copy), whose steps count too. Sub-steps of a stiff
@@ -72,8 +73,8 @@ pub fn run(args: &BenchArgs) -> Result<u8> {
     let (all, batched) = time(threads, repeat, &flights, &config, &kernel)?;
     let (one, _) = time(1, repeat, &flights, &config, &kernel)?;
     let few = (runs / 16).max(8).min(runs);
-    let (reference, oracle) = time(threads, 1, &flights[..few], &config, &scalar)?;
-    let (difference, differing) = largest_difference(&batched[..few], &oracle);
+    let (reference, one_lane) = time(threads, 1, &flights[..few], &config, &scalar)?;
+    let (difference, differing) = largest_difference(&batched[..few], &one_lane);
     let steps = (config.duration_s / config.dt_s).round();
     if args.json {
         let out = json!({
@@ -112,7 +113,7 @@ pub fn run(args: &BenchArgs) -> Result<u8> {
     for (name, t) in [
         (lanes.as_str(), &all),
         ("kernel, one thread", &one),
-        ("scalar reference", &reference),
+        ("blocks of one lane", &reference),
     ] {
         println!(
             "{:<34} {:>6} {:>8} {:>9.3} {:>10.0} {:>14.3e}",
@@ -125,7 +126,7 @@ pub fn run(args: &BenchArgs) -> Result<u8> {
         );
     }
     println!(
-        "\nkernel {:.1}x the scalar reference on {}; on the {} both flew they agree to {:.1e} \
+        "\nkernel {:.1}x blocks of one lane on {}; on the {} both flew they agree to {:.1e} \
          (largest relative difference of any metric, in {})",
         all.run_steps_per_s() / reference.run_steps_per_s(),
         count(threads, "thread"),

@@ -345,6 +345,11 @@ pub fn validate(file: &Path) -> Result<u8> {
         c.sim.integrator,
         count(c.dimensions(), "sampled dimension")
     );
+    let isa = crate::sim::kernel::Isa::preferred();
+    println!(
+        "  flies in {}",
+        crate::sim::kernel::path(&c.model.plant, isa)
+    );
     for nc in &c.controllers {
         // A dispersed reset threshold replaces the controller's own in every run.
         let text = match (&c.dispersion.reset_threshold, nc.controller.gain.reset) {

@@ -1,6 +1,6 @@
 //! The adaptive law as a unit: a small trait ([`AdaptiveLaw`]) that each law implements once,
-//! in its own file, and that every path flies: the scalar simulator (the oracle) with `f64`,
-//! the batched kernel with SIMD lanes, one run, a campaign and a margin search alike.
+//! in its own file, and that the closed loop flies on SIMD lanes ([`crate::sim::kernel`]): one
+//! run, a campaign and a margin search alike.
 //!
 //! Every law updates Θ by Θ̇ = -Γn (Φ gᵀ + c Θ): the law gives the error signal g (one a
 //! control input) and the leakage c from what it sees at a state ([`Tracking`]), and a bound
@@ -10,17 +10,16 @@
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use super::LawError;
-use crate::metrics::RunMetrics;
-use crate::sim::kernel::Isa;
+use crate::metrics::{Lanes, RunMetrics};
 use crate::sim::{Flight, Observer, SimConfig};
 
 /// The most parameters a law may have.
 pub const MAX_PARAMS: usize = 4;
 
-/// The numbers a law and a gain adjustment compute with: `f64` in the scalar simulator, a
-/// block's lanes in the kernel. Only operations that round the same in both (IEEE
-/// operations, and the fused multiply-add, rounded once in both: an FMA instruction in the
-/// kernel, `f64::mul_add` in the scalar simulator), so that both paths get the same bits.
+/// The numbers a law and a gain adjustment compute with: a block's lanes in the kernel, `f64`
+/// in unit tests. Only operations that round the same on every width (IEEE operations, and
+/// the fused multiply-add, rounded once: an FMA instruction, or `f64::mul_add`), so that every
+/// width gets the same bits.
 pub trait Real:
     Copy
     + Add<Output = Self>
@@ -233,30 +232,6 @@ pub trait AdaptiveLaw: Send + Sync + 'static {
     }
 }
 
-/// What the scalar simulator gives a law at a state.
-#[derive(Clone, Copy, Debug)]
-pub struct Scalar<'a> {
-    /// Bᵀ P e, one an input.
-    pub s: &'a [f64],
-    /// Wᵀ Θᵀ Φ, one an input.
-    pub w_theta_phi: &'a [f64],
-}
-
-impl Tracking<f64> for Scalar<'_> {
-    fn s(&self, k: usize) -> f64 {
-        self.s[k]
-    }
-    fn s_norm(&self) -> f64 {
-        match self.s {
-            [s] => s.abs(),
-            s => s.iter().map(|s| s * s).sum::<f64>().sqrt(),
-        }
-    }
-    fn w_theta_phi(&self, k: usize) -> f64 {
-        self.w_theta_phi[k]
-    }
-}
-
 /// An [`AdaptiveLaw`] with its types erased, so that a controller can hold any law; every
 /// `AdaptiveLaw` is one.
 pub trait LawDef: Send + Sync + 'static {
@@ -264,15 +239,11 @@ pub trait LawDef: Send + Sync + 'static {
     fn about(&self) -> &'static str;
     fn params(&self) -> &'static [Param];
     fn adapts(&self) -> bool;
-    fn leaks(&self) -> bool;
-    fn signal(&self, p: &[f64], at: &Scalar<'_>, k: usize) -> f64;
-    fn leakage(&self, p: &[f64], at: &Scalar<'_>) -> f64;
-    fn stiffness(&self, p: &[f64], at: &Scalar<'_>, gain: &GainSize<f64>) -> f64;
     /// Flies a block of compatible flights of this law in the batched kernel (see
     /// [`crate::metrics::measure_block`]).
     fn measure_block(
         &self,
-        isa: Isa,
+        lanes: Lanes,
         flights: &[&Flight],
         config: &SimConfig,
         observers: Vec<&mut dyn Observer>,
@@ -292,26 +263,14 @@ impl<L: AdaptiveLaw> LawDef for L {
     fn adapts(&self) -> bool {
         L::ADAPTS
     }
-    fn leaks(&self) -> bool {
-        L::LEAKS
-    }
-    fn signal(&self, p: &[f64], at: &Scalar<'_>, k: usize) -> f64 {
-        L::signal(p, at, k)
-    }
-    fn leakage(&self, p: &[f64], at: &Scalar<'_>) -> f64 {
-        L::leakage(p, at)
-    }
-    fn stiffness(&self, p: &[f64], at: &Scalar<'_>, gain: &GainSize<f64>) -> f64 {
-        L::stiffness(p, at, gain)
-    }
     fn measure_block(
         &self,
-        isa: Isa,
+        lanes: Lanes,
         flights: &[&Flight],
         config: &SimConfig,
         observers: Vec<&mut dyn Observer>,
     ) -> Vec<RunMetrics> {
-        crate::metrics::measure_block::<L>(isa, flights, config, observers)
+        crate::metrics::measure_block::<L>(lanes, flights, config, observers)
     }
 }
 

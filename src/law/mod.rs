@@ -29,9 +29,7 @@ mod sigma_mod;
 mod spec;
 
 pub use adaptive::Cond;
-pub use adaptive::{
-    AdaptiveLaw, GainSize, Law, LawDef, MAX_PARAMS, Param, Real, Rule, Scalar, Tracking,
-};
+pub use adaptive::{AdaptiveLaw, GainSize, Law, LawDef, MAX_PARAMS, Param, Real, Rule, Tracking};
 pub use e_mod::EMod;
 pub use gain::{Covariance, Gain, GainUpdate, Reset, covariance, normalization, projection, reset};
 pub use mrac::Mrac;

@@ -1,6 +1,5 @@
-//! The [`Recorder`] of every lane of a kernel block at once: the same sums, peaks and
-//! filters in the same order of operations, kept in lanes, then handed lane by lane to a
-//! scalar recorder to finish.
+//! The metrics of every lane of a kernel block at once: sums, peaks and filters kept in lanes,
+//! then handed lane by lane to a [`Recorder`] to finish.
 //!
 //! The sums and peaks are taken in every lane, unmasked: a lane that stops has its totals
 //! handed to its scalar recorder at the next sample, before that sample is taken, and what its
@@ -8,14 +7,14 @@
 //! compiler makes a masked store: slow on AMD's cores, about a tenth of the kernel's time on Zen 2.)
 
 use super::{HighPass, Recorder};
-use crate::sim::kernel::{Block, Lanes, Mask, Sym, Watch, send_samples};
+use crate::sim::kernel::{Block, Lanes, Mask, Watch, send_samples};
 use crate::sim::{Flight, Flown, Observer, SimConfig};
 
 use super::RunMetrics;
 
 /// [`HighPass`] in lanes: one filter, W signals.
 #[derive(Clone, Copy)]
-struct HighPassLanes<const W: usize> {
+pub(super) struct HighPassLanes<const W: usize> {
     b: [f64; 3],
     a: [f64; 2],
     x: [Lanes<W>; 2],
@@ -25,7 +24,7 @@ struct HighPassLanes<const W: usize> {
 }
 
 impl<const W: usize> HighPassLanes<W> {
-    fn new(f: &HighPass) -> Self {
+    pub(super) fn new(f: &HighPass) -> Self {
         let z = Lanes::splat(0.0);
         HighPassLanes {
             b: f.b,
@@ -38,7 +37,7 @@ impl<const W: usize> HighPassLanes<W> {
     }
 
     #[inline(always)]
-    fn push(&mut self, x: Lanes<W>) {
+    pub(super) fn push(&mut self, x: Lanes<W>) {
         let s = |c: f64| Lanes::splat(c);
         let y = s(self.b[0]) * x + s(self.b[1]) * self.x[0] + s(self.b[2]) * self.x[1]
             - s(self.a[0]) * self.y[0]
@@ -50,7 +49,7 @@ impl<const W: usize> HighPassLanes<W> {
     }
 
     /// Lane `i`'s energies into the scalar filter `f`.
-    fn finish(&self, i: usize, f: &mut HighPass) {
+    pub(super) fn finish(&self, i: usize, f: &mut HighPass) {
         f.energy_in = self.energy_in.0[i];
         f.energy_out = self.energy_out.0[i];
     }
@@ -69,9 +68,9 @@ struct PeakLanes<const W: usize> {
 }
 
 /// Accumulates the metrics of a block's lanes sample by sample; [`LaneRecorder::finish`] gives
-/// each lane's [`RunMetrics`], equal to its scalar [`Recorder`]'s. Observers given (one for
-/// each of the first lanes) see their lane's samples too.
-pub struct LaneRecorder<'o, const W: usize, const N: usize, const M: usize, const G: usize> {
+/// each lane's [`RunMetrics`]. Observers given (one for each of the first lanes) see their
+/// lane's samples too.
+pub struct LaneRecorder<'o, const W: usize> {
     observers: Vec<&'o mut dyn Observer>,
     /// One scalar recorder a lane: its settings going in, its totals coming out.
     lanes: Vec<Recorder>,
@@ -83,7 +82,7 @@ pub struct LaneRecorder<'o, const W: usize, const N: usize, const M: usize, cons
     last_t: Option<f64>,
     last_theta_error2: Lanes<W>,
     last_e2: Lanes<W>,
-    last_u: Lanes<W>,
+    last_u: Vec<Lanes<W>>,
     ise: Lanes<W>,
     e2: Lanes<W>,
     max_abs_e: Lanes<W>,
@@ -95,20 +94,20 @@ pub struct LaneRecorder<'o, const W: usize, const N: usize, const M: usize, cons
     max_xm_norm: Lanes<W>,
     /// Per-component (min, max) of e in the fifth before last and the last fifth, and whether
     /// any sample fell in each.
-    windows: [[(Lanes<W>, Lanes<W>); N]; 2],
+    windows: [Vec<(Lanes<W>, Lanes<W>)>; 2],
     windows_seen: [bool; 2],
     hf_q: HighPassLanes<W>,
     hf_u: HighPassLanes<W>,
     peaks: PeakLanes<W>,
-    theta: [Lanes<W>; M],
-    theta_star: [Lanes<W>; M],
-    gamma: Sym<W, M, G>,
+    /// Basis functions, and the last sample's Θ, Θ* (m × p) and Γ's triangle.
+    m: usize,
+    theta: Vec<Lanes<W>>,
+    theta_star: Vec<Lanes<W>>,
+    gamma: Vec<Lanes<W>>,
     gamma_scale: Lanes<W>,
 }
 
-impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
-    LaneRecorder<'o, W, N, M, G>
-{
+impl<'o, const W: usize> LaneRecorder<'o, W> {
     /// A recorder for `flights` (at most W, compatible) flown with `config`, and observers
     /// of the first lanes' samples.
     pub fn new(
@@ -126,6 +125,8 @@ impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
             Lanes(out)
         };
         let z = Lanes::splat(0.0);
+        let plant = &flights[0].model.plant;
+        let (n, m, p) = (plant.n(), plant.m(), plant.p());
         let fifth = config.duration_s / 5.0;
         let empty = (Lanes::splat(f64::INFINITY), Lanes::splat(f64::NEG_INFINITY));
         LaneRecorder {
@@ -137,7 +138,7 @@ impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
             last_t: None,
             last_theta_error2: z,
             last_e2: z,
-            last_u: z,
+            last_u: vec![z; p],
             ise: z,
             e2: z,
             max_abs_e: z,
@@ -147,7 +148,7 @@ impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
             max_abs_du: z,
             ultimate_bound: z,
             max_xm_norm: z,
-            windows: [[empty; N]; 2],
+            windows: [vec![empty; n], vec![empty; n]],
             windows_seen: [false; 2],
             hf_q: HighPassLanes::new(&first.hf_q),
             hf_u: HighPassLanes::new(&first.hf_u),
@@ -158,9 +159,10 @@ impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
                 log_scale: z,
                 best_ratio: z,
             },
-            theta: [z; M],
-            theta_star: [z; M],
-            gamma: Sym::diagonal(z),
+            m,
+            theta: vec![z; m * p],
+            theta_star: vec![z; m * p],
+            gamma: vec![z; m * (m + 1) / 2],
             gamma_scale: z,
             lanes,
         }
@@ -220,64 +222,65 @@ impl<'o, const W: usize, const N: usize, const M: usize, const G: usize>
             self.hf_u.finish(i, &mut r.hf_u);
             r.theta = self.theta.iter().map(|v| v.0[i]).collect();
             r.theta_star = self.theta_star.iter().map(|v| v.0[i]).collect();
-            // Column-major, as the scalar simulator's matrices are.
-            r.gamma_raw = (0..M * M)
-                .map(|k| self.gamma.at(k % M, k / M).0[i])
-                .collect();
+            // Column-major, as the library's matrices are.
+            let m = self.m;
+            let at = |i: usize, j: usize| {
+                let (a, b) = if i <= j { (i, j) } else { (j, i) };
+                self.gamma[a * m - (a * a - a) / 2 + (b - a)]
+            };
+            r.gamma_raw = (0..m * m).map(|k| at(k % m, k / m).0[i]).collect();
             let scale = self.gamma_scale.0[i];
             r.gamma = r.gamma_raw.iter().map(|g| g * scale).collect();
         }
     }
 }
 
-impl<const W: usize, const N: usize, const M: usize, const G: usize> Watch<W, N, M, G>
-    for LaneRecorder<'_, W, N, M, G>
-{
+impl<const W: usize> Watch<W> for LaneRecorder<'_, W> {
     #[inline(always)]
-    fn observe(&mut self, b: &Block<'_, W, N, M, G>) {
+    fn observe(&mut self, b: &Block<'_, W>) {
         let stopped = self.flying.and(b.active.negate());
         if stopped.any() {
             self.hand_over(stopped);
         }
-        // A loop, not `std::array::from_fn`: the compiler left that a call, outside the
-        // kernel's instruction set, and each subtraction in it a call too.
-        let mut e = [Lanes::splat(0.0); N];
-        for (e, (xm, x)) in e.iter_mut().zip(b.xm.iter().zip(b.x)) {
-            *e = *xm - *x;
+        // e = xm - x, taken again in each loop rather than kept.
+        let e = |i: usize| b.xm[i] - b.x[i];
+        let mut e2 = e(0) * e(0);
+        for i in 1..b.x.len() {
+            e2 += e(i) * e(i);
         }
-        let mut e2 = e[0] * e[0];
-        for v in &e[1..] {
-            e2 += *v * *v;
-        }
-        let theta_error = e[self.tracked];
+        let theta_error = e(self.tracked);
         let theta_error2 = theta_error * theta_error;
         if let Some(t_last) = self.last_t {
             let h = b.t - t_last;
             let half_h = Lanes::splat(0.5 * h);
             self.ise += half_h * (self.last_theta_error2 + theta_error2);
             self.e2 += half_h * (self.last_e2 + e2);
-            let du = (b.u - self.last_u).abs() / Lanes::splat(h);
-            self.max_abs_du = self.max_abs_du.max(du);
+            for (u, last) in b.u.iter().zip(&self.last_u) {
+                let du = (*u - *last).abs() / Lanes::splat(h);
+                self.max_abs_du = self.max_abs_du.max(du);
+            }
         }
         self.last_t = Some(b.t);
         self.last_theta_error2 = theta_error2;
         self.last_e2 = e2;
-        self.last_u = b.u;
-        for v in &e {
-            self.max_abs_e = self.max_abs_e.max(v.abs());
+        self.last_u.copy_from_slice(b.u);
+        for i in 0..b.x.len() {
+            self.max_abs_e = self.max_abs_e.max(e(i).abs());
         }
         self.max_abs_theta_error = self.max_abs_theta_error.max(theta_error.abs());
         let q = b.x[self.rate];
         self.max_abs_q = self.max_abs_q.max(q.abs());
-        self.max_abs_u = self.max_abs_u.max(b.u.abs());
+        for u in b.u {
+            self.max_abs_u = self.max_abs_u.max(u.abs());
+        }
         let mut xm2 = b.xm[0] * b.xm[0];
         for v in &b.xm[1..] {
             xm2 += *v * *v;
         }
         self.max_xm_norm = self.max_xm_norm.max(xm2.sqrt());
         self.hf_q.push(q);
-        self.hf_u.push(b.u);
-        self.observe_verdict(b, e[self.tracked], e[self.rate]);
+        self.hf_u.push(b.u[0]);
+        self.observe_verdict(b, e(self.tracked), e(self.rate));
 
         let window = if b.t >= self.windows_from[1] {
             Some(1)
@@ -288,17 +291,17 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> Watch<W, N,
         };
         if let Some(w) = window {
             self.windows_seen[w] = true;
-            for ((lo, hi), v) in self.windows[w].iter_mut().zip(&e) {
-                *lo = lo.min(*v);
-                *hi = hi.max(*v);
+            for (i, (lo, hi)) in self.windows[w].iter_mut().enumerate() {
+                *lo = lo.min(e(i));
+                *hi = hi.max(e(i));
             }
             if w == 1 {
                 self.ultimate_bound = self.ultimate_bound.max(e2.sqrt());
             }
         }
-        self.theta = *b.theta;
-        self.theta_star = *b.theta_star;
-        self.gamma = *b.gamma;
+        self.theta.copy_from_slice(b.theta);
+        self.theta_star.copy_from_slice(b.theta_star);
+        self.gamma.copy_from_slice(b.gamma);
         self.gamma_scale = b.gamma_scale;
         if !self.observers.is_empty() {
             send_samples(b, &mut self.observers);
@@ -306,11 +309,11 @@ impl<const W: usize, const N: usize, const M: usize, const G: usize> Watch<W, N,
     }
 }
 
-impl<const W: usize, const N: usize, const M: usize, const G: usize> LaneRecorder<'_, W, N, M, G> {
+impl<const W: usize> LaneRecorder<'_, W> {
     /// The verdict's part of a sample: segment peaks of the twin's growth and the errors kept
     /// for the limit-cycle test, in the lanes past their window's start.
     #[inline(always)]
-    fn observe_verdict(&mut self, b: &Block<'_, W, N, M, G>, tracked: Lanes<W>, rate: Lanes<W>) {
+    fn observe_verdict(&mut self, b: &Block<'_, W>, tracked: Lanes<W>, rate: Lanes<W>) {
         let t = Lanes::splat(b.t);
         let p = &mut self.peaks;
         let inside = b.active.and(p.window_start.le(t));

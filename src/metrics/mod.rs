@@ -20,7 +20,8 @@ use verdict::{Stability, Verdict};
 use rayon::prelude::*;
 
 use crate::law::AdaptiveLaw;
-use crate::sim::{Flight, Flown, Observer, Sample, SimConfig, Stop, fly, kernel};
+use crate::sim::kernel::{self, Isa, Shape};
+use crate::sim::{Flight, Flown, Observer, SimConfig, Stop};
 
 /// How a run ended, as stored in the result tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -203,22 +204,16 @@ impl RunMetrics {
 }
 
 /// Flies `flights` in the batched kernel, blocks of compatible flights in lockstep and the
-/// blocks in parallel (flights the kernel does not fly go to the scalar simulator), and
-/// returns their metrics in order.
+/// blocks in parallel, and returns their metrics in order.
 pub fn measure_all(flights: &[Flight], config: &SimConfig) -> Vec<RunMetrics> {
-    measure_all_on(kernel::Isa::preferred(), flights, config)
+    measure_all_on(Isa::preferred(), flights, config)
 }
 
-/// [`measure_all`] on a given instruction set (this machine's or narrower).
-pub fn measure_all_on(isa: kernel::Isa, flights: &[Flight], config: &SimConfig) -> Vec<RunMetrics> {
+/// [`measure_all`] on a given instruction set.
+pub fn measure_all_on(isa: Isa, flights: &[Flight], config: &SimConfig) -> Vec<RunMetrics> {
     // Flights that can share a block, in order: each group a list of indices.
     let mut groups: Vec<Vec<usize>> = Vec::new();
-    let mut alone = Vec::new();
     for (i, f) in flights.iter().enumerate() {
-        if !kernel::supported(f) {
-            alone.push(i);
-            continue;
-        }
         match groups
             .iter_mut()
             .find(|g| kernel::compatible(&flights[g[0]], f))
@@ -227,23 +222,16 @@ pub fn measure_all_on(isa: kernel::Isa, flights: &[Flight], config: &SimConfig) 
             None => groups.push(vec![i]),
         }
     }
-    let blocks: Vec<&[usize]> = groups
-        .iter()
-        .flat_map(|g| g.chunks(isa.width()))
-        .chain(alone.chunks(1))
-        .collect();
+    let blocks: Vec<&[usize]> = groups.iter().flat_map(|g| g.chunks(isa.width())).collect();
     let flown: Vec<Vec<RunMetrics>> = blocks
         .par_iter()
         .map(|block| {
             let lanes: Vec<&Flight> = block.iter().map(|&i| &flights[i]).collect();
-            if !kernel::supported(lanes[0]) {
-                return vec![measure_scalar(lanes[0], config, &mut ())];
-            }
             lanes[0]
                 .controller
                 .law
                 .def()
-                .measure_block(isa, &lanes, config, Vec::new())
+                .measure_block(Lanes::On(isa), &lanes, config, Vec::new())
         })
         .collect();
     let mut out: Vec<Option<RunMetrics>> = vec![None; flights.len()];
@@ -257,12 +245,19 @@ pub fn measure_all_on(isa: kernel::Isa, flights: &[Flight], config: &SimConfig) 
         .collect()
 }
 
-/// Flies a block of compatible flights of law `L` (at most the width of `isa`) in the batched
-/// kernel, compiled for `isa`, and returns their metrics; `observers` see the samples of the
-/// first lanes. [`crate::law::LawDef::measure_block`] calls it for each law, so that a law
-/// defined anywhere, a test included, flies in the kernel.
+/// How wide a block flies: the width of an instruction set, or one lane.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lanes {
+    On(Isa),
+    One,
+}
+
+/// Flies a block of compatible flights of law `L` (at most the width of `lanes`) in the
+/// batched kernel and returns their metrics; `observers` see the samples of the first lanes.
+/// [`crate::law::LawDef::measure_block`] calls it for each law, so that a law defined
+/// anywhere, a test included, flies in the kernel.
 pub fn measure_block<L: AdaptiveLaw>(
-    isa: kernel::Isa,
+    lanes: Lanes,
     flights: &[&Flight],
     config: &SimConfig,
     observers: Vec<&mut dyn Observer>,
@@ -273,7 +268,10 @@ pub fn measure_block<L: AdaptiveLaw>(
         observers,
         law: std::marker::PhantomData,
     };
-    kernel::run(isa, flights[0].model.plant.m() == 4, job)
+    match lanes {
+        Lanes::On(isa) => kernel::run(isa, flights[0], job),
+        Lanes::One => kernel::run_one_lane(flights[0], job),
+    }
 }
 
 /// A block's metrics, accumulated in its lanes, and observers of its first lanes' samples.
@@ -288,48 +286,49 @@ impl<L: AdaptiveLaw> kernel::Job for Measure<'_, '_, L> {
     type Output = Vec<RunMetrics>;
 
     #[inline(always)]
-    fn fly<const W: usize, const M: usize, const G: usize>(self) -> Vec<RunMetrics> {
-        let mut recorder =
-            LaneRecorder::<W, 3, M, G>::new(self.flights, self.config, self.observers);
-        let flown = kernel::fly::<W, 3, M, G, L, _>(self.flights, self.config, &mut recorder);
+    fn fly<const W: usize, S: Shape<W>>(self, shape: S) -> Vec<RunMetrics> {
+        let mut recorder = LaneRecorder::<W>::new(self.flights, self.config, self.observers);
+        let flown = kernel::fly::<W, S, L, _>(self.flights, self.config, shape, &mut recorder);
         recorder.finish(&flown)
     }
 }
 
 /// Flies `flight` and returns its metrics; `also` sees every sample too (a trace, or `()`).
-/// Flights the batched kernel flies go to it (a block of one), the others to the scalar
-/// simulator, so that one run gives the same numbers as it does in a campaign.
+/// It flies in the batched kernel as a block of one, so that one run gives the same numbers
+/// as it does in a campaign.
 ///
 /// Not generic, so that the kernel is compiled once, in this crate.
 pub fn measure(flight: &Flight, config: &SimConfig, also: &mut dyn Observer) -> RunMetrics {
-    if !kernel::supported(flight) {
-        return measure_scalar(flight, config, also);
-    }
-    let blocks = flight.controller.law.def().measure_block(
-        kernel::Isa::preferred(),
-        &[flight],
-        config,
-        vec![also],
-    );
+    measure_on(Lanes::On(Isa::preferred()), flight, config, also)
+}
+
+/// Flies `flight` on a block of one lane: the same closed loop, one number where the kernel
+/// has a vector of them (the same numbers, bit for bit).
+pub fn measure_scalar(flight: &Flight, config: &SimConfig, also: &mut dyn Observer) -> RunMetrics {
+    measure_on(Lanes::One, flight, config, also)
+}
+
+fn measure_on(
+    lanes: Lanes,
+    flight: &Flight,
+    config: &SimConfig,
+    also: &mut dyn Observer,
+) -> RunMetrics {
+    let blocks = flight
+        .controller
+        .law
+        .def()
+        .measure_block(lanes, &[flight], config, vec![also]);
     let [metrics] = <[RunMetrics; 1]>::try_from(blocks).expect("one flight, one result");
     metrics
 }
 
-/// Flies `flight` in the readable scalar simulator, the kernel's oracle.
-pub fn measure_scalar(flight: &Flight, config: &SimConfig, also: &mut dyn Observer) -> RunMetrics {
-    let mut observers = (Recorder::new(flight, config), also);
-    let flown = fly(flight, config, &mut observers);
-    observers.0.finish(&flown)
-}
-
-/// A second-order Butterworth high-pass filter (bilinear transform, prewarped), and the energy
-/// of its input and output.
+/// A second-order Butterworth high-pass filter (bilinear transform, prewarped): its
+/// coefficients, and the energy of its input and output (filtered in lanes by the recorder).
 #[derive(Clone, Copy, Debug)]
 struct HighPass {
     b: [f64; 3],
     a: [f64; 2],
-    x: [f64; 2],
-    y: [f64; 2],
     energy_in: f64,
     energy_out: f64,
     valid: bool,
@@ -344,22 +343,10 @@ impl HighPass {
         HighPass {
             b: [norm, -2.0 * norm, norm],
             a: [2.0 * (k * k - 1.0) * norm, (1.0 - sqrt2 * k + k * k) * norm],
-            x: [0.0; 2],
-            y: [0.0; 2],
             energy_in: 0.0,
             energy_out: 0.0,
             valid,
         }
-    }
-
-    fn push(&mut self, x: f64) {
-        let y = self.b[0] * x + self.b[1] * self.x[0] + self.b[2] * self.x[1]
-            - self.a[0] * self.y[0]
-            - self.a[1] * self.y[1];
-        self.x = [x, self.x[0]];
-        self.y = [y, self.y[0]];
-        self.energy_in += x * x;
-        self.energy_out += y * y;
     }
 
     /// Output energy over input energy; NaN for a signal that is zero throughout, or when the
@@ -373,12 +360,10 @@ impl HighPass {
     }
 }
 
-/// Accumulates [`RunMetrics`] sample by sample, in constant memory.
-pub struct Recorder {
+/// One run's totals, handed over by the lane recorder, and what finishing them needs.
+pub(crate) struct Recorder {
     tracked: usize,
     rate: usize,
-    duration_s: f64,
-    last: Option<(f64, f64, f64)>,
     ise: f64,
     e2: f64,
     max_abs_e: f64,
@@ -392,7 +377,6 @@ pub struct Recorder {
     windows: [Vec<(f64, f64)>; 2],
     hf_q: HighPass,
     hf_u: HighPass,
-    last_u: Vec<f64>,
     theorem: Theorem,
     verdict: Verdict,
     theta: Vec<f64>,
@@ -409,8 +393,6 @@ impl Recorder {
         Recorder {
             tracked: plant.tracked,
             rate: plant.rate,
-            duration_s: config.duration_s,
-            last: None,
             ise: 0.0,
             e2: 0.0,
             max_abs_e: 0.0,
@@ -423,7 +405,6 @@ impl Recorder {
             windows: [Vec::new(), Vec::new()],
             hf_q: HighPass::new(cutoff, config.dt_s),
             hf_u: HighPass::new(cutoff, config.dt_s),
-            last_u: Vec::new(),
             theorem: Theorem::new(flight),
             verdict: Verdict::new(
                 config.duration_s,
@@ -518,67 +499,6 @@ impl Recorder {
     }
 }
 
-impl Observer for Recorder {
-    fn observe(&mut self, s: &Sample<'_>) {
-        let e = s.xm.iter().zip(s.x).map(|(xm, x)| xm - x);
-        let e2: f64 = e.clone().map(|v| v * v).sum();
-        let theta_error = s.xm[self.tracked] - s.x[self.tracked];
-        let theta_error2 = theta_error * theta_error;
-        if let Some((t, last_theta_error2, last_e2)) = self.last {
-            let h = s.t - t;
-            self.ise += 0.5 * h * (last_theta_error2 + theta_error2);
-            self.e2 += 0.5 * h * (last_e2 + e2);
-            let du = s.u.iter().zip(&self.last_u).map(|(u, l)| (u - l).abs());
-            self.max_abs_du = du.fold(self.max_abs_du, |m, d| m.max(d / h));
-        }
-        self.last = Some((s.t, theta_error2, e2));
-        self.last_u.clear();
-        self.last_u.extend_from_slice(s.u);
-        let max_abs = |values: &[f64]| values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        self.max_abs_e = e.clone().fold(self.max_abs_e, |m, v| m.max(v.abs()));
-        self.max_abs_theta_error = self.max_abs_theta_error.max(theta_error.abs());
-        self.max_abs_q = self.max_abs_q.max(s.x[self.rate].abs());
-        self.max_abs_u = self.max_abs_u.max(max_abs(s.u));
-        let xm_norm = s.xm.iter().map(|v| v * v).sum::<f64>().sqrt();
-        self.max_xm_norm = self.max_xm_norm.max(xm_norm);
-        self.hf_q.push(s.x[self.rate]);
-        let rate_error = s.xm[self.rate] - s.x[self.rate];
-        self.verdict
-            .push(s.t, s.twin_growth, theta_error, rate_error);
-        self.hf_u.push(s.u[0]);
-
-        let fifth = self.duration_s / 5.0;
-        let window = if s.t >= 4.0 * fifth {
-            Some(1)
-        } else if s.t >= 3.0 * fifth {
-            Some(0)
-        } else {
-            None
-        };
-        if let Some(w) = window {
-            let range = &mut self.windows[w];
-            if range.is_empty() {
-                range.resize(s.x.len(), (f64::INFINITY, f64::NEG_INFINITY));
-            }
-            for ((lo, hi), v) in range.iter_mut().zip(e) {
-                *lo = lo.min(v);
-                *hi = hi.max(v);
-            }
-            if w == 1 {
-                self.ultimate_bound = self.ultimate_bound.max(e2.sqrt());
-            }
-        }
-        self.theta.clear();
-        self.theta.extend_from_slice(s.theta);
-        self.theta_star.clear();
-        self.theta_star.extend_from_slice(s.theta_star);
-        self.gamma_raw.clear();
-        self.gamma_raw.extend_from_slice(s.gamma);
-        self.gamma.clear();
-        self.gamma.extend(s.gamma.iter().map(|g| g * s.gamma_scale));
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -588,9 +508,11 @@ mod tests {
         let dt = 0.001;
         let energy = |omega: f64| {
             let mut f = HighPass::new(1.5, dt);
+            let mut lanes = lanes::HighPassLanes::<1>::new(&f);
             for k in 0..200_000 {
-                f.push((omega * k as f64 * dt).sin());
+                lanes.push(crate::sim::kernel::Lanes([(omega * k as f64 * dt).sin()]));
             }
+            lanes.finish(0, &mut f);
             f.index()
         };
         // A Butterworth high-pass has |H|² = w⁴ / (w⁴ + wc⁴): 1/2 at the cutoff.

@@ -1,7 +1,7 @@
 //! Is the closed loop stable? The verdict of a run, from its twin and its own oscillation.
 //!
 //! **Instability.** The simulator flies a twin of the loop a tiny distance away, injected at
-//! t = 0 and again at every change of the plant (see [`crate::sim::closed_loop`]); it sees the
+//! t = 0 and again at every change of the plant (see [`crate::sim::kernel`]); it sees the
 //! same command and noise, so its distance from the loop grows or decays as a perturbation of
 //! the loop does, and for a linear loop at the rate of its rightmost pole. The verdict fits
 //! that rate, λ, over the *evaluation window*: the span after the last change of the plant,

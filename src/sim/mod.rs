@@ -1,22 +1,17 @@
 //! The closed loop of the paper flown in time: plant with matched uncertainty and input delay,
 //! reference model, nominal controller and adaptive law, advanced by a fixed-step integrator
-//! (see [`closed_loop`] for a step, and for the twin flown beside the loop to judge its
+//! (see [`kernel`] for a step, and for the twin flown beside the loop to judge its
 //! stability).
 //!
 //! A run that diverges, produces a non-finite number or needs more sub-steps than allowed
 //! stops early; that is an outcome ([`Stop`]), never a panic.
 
-pub mod closed_loop;
 mod command;
-mod delay;
-mod dynamics;
 mod integrator;
 pub mod kernel;
 
-pub use closed_loop::fly;
 pub use command::Command;
-pub use delay::DelayLine;
-pub use integrator::{Integrator, Stepper, System};
+pub use integrator::Integrator;
 
 use nalgebra::DMatrix;
 
@@ -152,20 +147,6 @@ pub struct Flight {
 pub struct Actuator {
     pub position_limit: Option<f64>,
     pub rate_limit: Option<f64>,
-}
-
-impl Actuator {
-    /// Limits `u` in place given the previous output `last`.
-    pub(crate) fn apply(&self, u: &mut [f64], last: &[f64], dt: f64) {
-        for (u, last) in u.iter_mut().zip(last) {
-            if let Some(rate) = self.rate_limit {
-                *u = u.clamp(last - rate * dt, last + rate * dt);
-            }
-            if let Some(limit) = self.position_limit {
-                *u = u.clamp(-limit, limit);
-            }
-        }
-    }
 }
 
 /// White Gaussian measurement noise, drawn once a step and held over it.

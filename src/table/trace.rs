@@ -149,8 +149,9 @@ impl Observer for Trace {
 mod tests {
     use super::*;
     use crate::law::preset;
+    use crate::metrics::measure;
     use crate::model::Model;
-    use crate::sim::{Command, Flight, Integrator, SimConfig, fly};
+    use crate::sim::{Command, Flight, Integrator, SimConfig};
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
     fn traced() -> Trace {
@@ -159,7 +160,7 @@ mod tests {
         let flight = Flight::new(model, preset("ocm-cov").unwrap(), 0.05, Command::step(0.1));
         let config = SimConfig::new(1.0, 0.01, Integrator::Rk4).unwrap();
         let mut trace = Trace::new(&names, 1, 3);
-        fly(&flight, &config, &mut trace);
+        measure(&flight, &config, &mut trace);
         trace
     }
 

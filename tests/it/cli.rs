@@ -287,11 +287,11 @@ fn bench_reports_run_steps_per_second_and_the_kernels_agreement() {
     );
     assert_eq!(b["controller"], "ocm-cov");
     assert_eq!(b["steps_per_run"], 40_000.0);
-    // The kernel and the scalar reference fly the same runs.
+    // The kernel and blocks of one lane fly the same runs, bit for bit.
     let agreement = b["largest_relative_difference_kernel_scalar"]
         .as_f64()
         .unwrap();
-    assert!(agreement < 1e-4, "{b}");
+    assert_eq!(agreement, 0.0, "{b}");
     let bad = adaptmc(&["bench", "--isa", "sse9"]);
     assert_eq!(bad.status.code(), Some(2));
     let err = String::from_utf8_lossy(&bad.stderr);
@@ -350,6 +350,63 @@ fn output_into_a_closed_pipe_ends_quietly() {
                 status.code() == code || status.signal() == Some(libc::SIGPIPE),
                 "{args:?} | head -{lines}: {status:?}"
             );
+        }
+    }
+}
+
+/// Code compiled for an instruction set runs only where detection found it: asking for one
+/// the machine lacks, by `bench --isa` or by ADAPTMC_ISA for any command, is an error with exit
+/// 2. ADAPTMC_ISA=portable makes the machine lack AVX2 and AVX-512 for the process, so that
+/// the refusal is checked on any machine; the machine's own missing sets are checked too.
+#[test]
+fn an_instruction_set_the_machine_lacks_is_an_error_at_every_entry_point() {
+    use adaptmc::sim::kernel::Isa;
+    let run = |isa: &str, args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_adaptmc"))
+            .env("ADAPTMC_ISA", isa)
+            .args(args)
+            .output()
+            .expect("the adaptmc binary runs")
+    };
+    let bench = |asked: &'static str| vec!["bench", "--isa", asked, "--runs", "8", "--repeat", "1"];
+    for asked in ["avx2", "avx512"] {
+        let o = run("portable", &bench(asked));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{asked}: {err}");
+        assert!(
+            err.contains(&format!("this machine has no {asked}")),
+            "{err}"
+        );
+    }
+    let o = run("portable", &bench("portable"));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let missing = ["avx512", "avx2"]
+        .into_iter()
+        .filter(|name| Isa::all().iter().all(|i| i.name() != *name));
+    let out = tempfile::tempdir().unwrap();
+    let dir = out.path().join("run");
+    let commands: [&[&str]; 4] = [
+        &["validate", SMOKE],
+        &["run", SMOKE, "--out", dir.to_str().unwrap(), "--quiet"],
+        &["simulate", "--controller", "mrac", "--duration-s", "1"],
+        &["bench", "--runs", "8", "--repeat", "1"],
+    ];
+    for value in missing.chain(["neon"]) {
+        for args in commands {
+            let o = run(value, args);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(
+                o.status.code(),
+                Some(2),
+                "ADAPTMC_ISA={value} {args:?}: {err}"
+            );
+            assert!(err.contains("ADAPTMC_ISA"), "{err}");
+            assert!(!dir.exists(), "a refused run wrote {}", dir.display());
         }
     }
 }

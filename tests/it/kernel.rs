@@ -1,12 +1,15 @@
-//! The batched kernel against the scalar simulator, its oracle: every metric and outcome of
-//! random scenarios over every law, gain adjustment, command kind, actuator limit, noise,
-//! reset and uncertainty change.
+//! The closed loop on every block width: the fixed-size path of the paper's aircraft and the
+//! general path of any plant, on 8, 4, 2 lanes and one, on one thread and several, fly the
+//! same runs bit for bit over random scenarios of every law, gain adjustment, command kind,
+//! actuator limit, noise, reset and uncertainty change, on plants of several sizes. (Whether
+//! those runs are right is checked against the plain reference in `reference.rs`.)
 
 use adaptmc::law::{
     Controller, Covariance, EMod, Gain, GainUpdate, Law, Mrac, NoAdaptation, Ocm, Reset, SigmaMod,
 };
-use adaptmc::metrics::{Outcome, RunMetrics, measure_all, measure_scalar};
-use adaptmc::model::{Basis, Model, Plant};
+use adaptmc::metrics::{Outcome, RunMetrics, measure_all_on, measure_scalar};
+use adaptmc::model::{Basis, Design, Model, Plant};
+use adaptmc::sim::kernel::Isa;
 use adaptmc::sim::{
     Actuator, Command, Flight, Integrator, SensorNoise, SimConfig, UncertaintyChange,
 };
@@ -120,13 +123,48 @@ fn with_bias(model: Model, bias: f64) -> Model {
     }
 }
 
-/// A random flight; `i` cycles through the laws, gains and commands so every combination
-/// appears, with the state basis and, every other cycle, the state and a bias.
-fn scenario(rng: &mut impl Rng, i: usize, duration: f64) -> Flight {
-    let mut model = Model::gtm_pitch(0.5 + rng.random::<f64>());
-    if (i / 180) % 2 == 1 {
-        model = with_bias(model, 0.02 * (2.0 * rng.random::<f64>() - 1.0));
-    }
+/// A random plant of n states and p inputs with a stable reference model: Am = -(a I + S) with
+/// S skew-symmetric (every eigenvalue's real part is -a), a random Kx, A = Am + B Kx, Kr for a
+/// unit static gain of the first input to the tracked state, and a matched uncertainty Θ*
+/// small beside Kx.
+pub(super) fn random_model(rng: &mut impl Rng, n: usize, p: usize, bias: bool) -> Model {
+    let mut normal = move || 2.0 * rng.random::<f64>() - 1.0;
+    let skew = DMatrix::from_fn(n, n, |_, _| normal());
+    let s = &skew - skew.transpose();
+    let am = -(DMatrix::identity(n, n) * (2.0 + normal()) + s * 1.5);
+    let b = DMatrix::from_fn(n, p, |i, k| {
+        if i == n - 1 - k % n {
+            2.0
+        } else {
+            0.3 * normal()
+        }
+    });
+    let kx = DMatrix::from_fn(p, n, |_, _| normal());
+    let a = &am + &b * &kx;
+    let basis = if bias { Basis::StateBias } else { Basis::State };
+    let m = basis.len(n);
+    let scale = 0.3 * kx.norm() / (m as f64).sqrt();
+    let theta_star = DMatrix::from_fn(m, p, |_, _| scale * normal());
+    let mut plant = Plant::new(a, b, theta_star, basis).unwrap();
+    plant.tracked = 0;
+    plant.rate = n - 1;
+    let static_gain = -(am.clone().try_inverse().unwrap() * &plant.b)[(plant.tracked, 0)];
+    let mut kr = DMatrix::identity(p, p);
+    kr[(0, 0)] = if static_gain.abs() > 1e-3 {
+        1.0 / static_gain
+    } else {
+        1.0
+    };
+    let design = Design::new(&plant, kx, kr, DMatrix::identity(n, n)).unwrap();
+    Model { plant, design }
+}
+
+/// A random flight of `model`; `i` cycles through the laws, gains and commands so every
+/// combination appears.
+fn scenario(rng: &mut impl Rng, i: usize, duration: f64, model: &Model) -> Flight {
+    let n = model.plant.n();
+    let mut model = model.clone();
+    model.plant.theta_star *= 0.5 + rng.random::<f64>();
     let controller = Controller {
         law: law(rng, i % 5),
         gain: gain(rng, (i / 5) % 6),
@@ -139,7 +177,7 @@ fn scenario(rng: &mut impl Rng, i: usize, duration: f64) -> Flight {
     );
     if rng.random::<f64>() < 0.4 {
         f.noise = Some(SensorNoise {
-            std: vec![0.0005, 0.0005, 0.001],
+            std: (0..n).map(|j| 0.0005 * (1 + j % 2) as f64).collect(),
             seed: rng.random(),
         });
     }
@@ -159,15 +197,31 @@ fn scenario(rng: &mut impl Rng, i: usize, duration: f64) -> Flight {
         }];
     }
     if rng.random::<f64>() < 0.2 {
-        f.x0 = vec![0.02 * rng.random::<f64>(), 0.0, 0.05 * rng.random::<f64>()];
+        f.x0 = (0..n)
+            .map(|j| 0.02 * rng.random::<f64>() * (j % 2) as f64)
+            .collect();
     }
     f
 }
 
-/// The test's 1,080 random flights.
-fn scenarios(duration: f64) -> Vec<Flight> {
-    let mut rng = ChaCha8Rng::seed_from_u64(8);
-    (0..1080).map(|i| scenario(&mut rng, i, duration)).collect()
+/// `count` random flights on each plant: the paper's aircraft (the fixed-size path) with and
+/// without a bias, and plants of 2 to 12 states and 1 to 4 inputs (the general path).
+fn scenarios(seed: u64, count: usize, duration: f64) -> Vec<Flight> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let gtm = Model::gtm_pitch(1.0);
+    let mut models = vec![gtm.clone(), with_bias(gtm, 0.01)];
+    for (n, p, bias) in [(2, 1, false), (4, 1, true), (3, 2, false), (6, 3, true)] {
+        models.push(random_model(&mut rng, n, p, bias));
+    }
+    let mut flights: Vec<Flight> = models
+        .iter()
+        .flat_map(|model| (0..count).map(|i| (i, model.clone())).collect::<Vec<_>>())
+        .map(|(i, model)| scenario(&mut rng, i, duration, &model))
+        .collect();
+    // The largest size asked for, on a few flights.
+    let big = random_model(&mut rng, 12, 4, true);
+    flights.extend((0..4).map(|i| scenario(&mut rng, 7 * i, duration, &big)));
+    flights
 }
 
 /// Whether two runs agree to `rel` on every metric and their outcome.
@@ -203,51 +257,6 @@ pub(super) fn differences(a: &RunMetrics, b: &RunMetrics, rel: f64) -> Vec<Strin
     out
 }
 
-#[test]
-fn the_kernel_flies_what_the_scalar_simulator_flies() {
-    let duration = 12.0;
-    let config = SimConfig::new(duration, 0.001, Integrator::Rk4).unwrap();
-    let flights = scenarios(duration);
-    assert!(flights.iter().any(|f| f.model.plant.m() == 4));
-    let batched = measure_all(&flights, &config);
-    // Runs that stop while the others of their block fly on: the block's recorder hands a
-    // stopped lane's totals over at its stop, and takes its sums unmasked after.
-    let stopped = |o: Outcome| batched.iter().filter(|m| m.outcome == o).count();
-    let stops = [
-        Outcome::Diverged,
-        Outcome::NonFinite,
-        Outcome::IntegratorLimit,
-    ]
-    .map(stopped);
-    eprintln!("stops (diverged, non-finite, integrator limit): {stops:?}");
-    assert!(stops.iter().all(|n| *n >= 3), "stops {stops:?}");
-    // The oracle's runs on every core: they are most of this suite's time.
-    let wrong: Vec<String> = flights
-        .par_iter()
-        .zip(&batched)
-        .enumerate()
-        .filter_map(|(i, (f, b))| {
-            let oracle = measure_scalar(f, &config, &mut ());
-            let d = differences(&oracle, b, 1e-9);
-            (!d.is_empty()).then(|| {
-                format!(
-                    "flight {i} ({} {}): {}",
-                    f.controller,
-                    oracle.outcome.as_str(),
-                    d.join("; ")
-                )
-            })
-        })
-        .collect();
-    assert!(
-        wrong.is_empty(),
-        "{} of {} differ:\n{}",
-        wrong.len(),
-        flights.len(),
-        wrong.join("\n")
-    );
-}
-
 /// Every number of a sample, in order.
 #[derive(Default)]
 struct Trace(Vec<Vec<f64>>);
@@ -262,18 +271,19 @@ impl adaptmc::sim::Observer for Trace {
     }
 }
 
-/// The kernel and the scalar simulator compute every number of the state with the same IEEE
-/// operations in the same order (fused multiply-adds where the kernel has them), so they fly
-/// the same samples to the bit: the state, the control, the twin's growth, the stiffness
-/// estimate, and so every discrete decision (sub-steps, projection, resets, stops).
+/// Every width computes every number with the same IEEE operations in the same order
+/// (fused multiply-adds where the code has them), so a run flies the same samples to the bit
+/// on the widest block and on one lane, on the fixed-size path and the general one: the
+/// state, the control, the twin's growth, the stiffness estimate, and so every discrete
+/// decision (sub-steps, projection, resets, stops).
 #[test]
-fn the_kernel_flies_the_scalar_simulators_samples_bit_for_bit() {
-    let duration = 12.0;
+fn a_block_and_one_lane_fly_the_same_samples_bit_for_bit() {
+    let duration = 6.0;
     let config = SimConfig::new(duration, 0.001, Integrator::Rk4).unwrap();
-    let flights: Vec<(usize, Flight)> = scenarios(duration)
+    let flights: Vec<(usize, Flight)> = scenarios(8, 30, duration)
         .into_iter()
         .enumerate()
-        .step_by(4)
+        .step_by(3)
         .collect();
     let apart: Vec<String> = flights
         .par_iter()
@@ -300,14 +310,27 @@ fn the_kernel_flies_the_scalar_simulators_samples_bit_for_bit() {
 
 #[test]
 fn every_block_width_and_thread_count_flies_the_same_runs_bit_for_bit() {
-    use adaptmc::metrics::measure_all_on;
-    use adaptmc::sim::kernel::Isa;
     let duration = 6.0;
-    let config = SimConfig::new(duration, 0.001, Integrator::Rk4).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(21);
-    let flights: Vec<Flight> = (0..360).map(|i| scenario(&mut rng, i, duration)).collect();
-    let widest = Isa::widest();
-    let reference = measure_all_on(widest, &flights, &config);
+    let mut config = SimConfig::new(duration, 0.001, Integrator::Rk4).unwrap();
+    // Few sub-steps allowed, so that stiff runs stop at the integrator's limit as others fly on.
+    config.max_substeps = 3;
+    let flights = scenarios(21, 60, duration);
+    let reference = measure_all_on(Isa::widest(), &flights, &config);
+    // Runs that stop while the others of their block fly on: the block's recorder hands a
+    // stopped lane's totals over at its stop, and takes its sums unmasked after.
+    let stopped = |o: Outcome| reference.iter().filter(|m| m.outcome == o).count();
+    let stops = [
+        Outcome::Diverged,
+        Outcome::NonFinite,
+        Outcome::IntegratorLimit,
+    ]
+    .map(stopped);
+    eprintln!("stops (diverged, non-finite, integrator limit): {stops:?}");
+    assert!(stops[0] >= 3 && stops[2] >= 3, "stops {stops:?}");
+    eprintln!(
+        "outcomes: {:?}",
+        Outcome::ALL.map(|o| (o.as_str(), stopped(o)))
+    );
     let on_threads = |threads: usize, isa: Isa| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -316,25 +339,33 @@ fn every_block_width_and_thread_count_flies_the_same_runs_bit_for_bit() {
             .install(|| measure_all_on(isa, &flights, &config))
     };
     let mut flown = Vec::new();
-    for isa in [Isa::Avx512, Isa::Avx2, Isa::Portable] {
-        if isa.width() <= widest.width() {
-            flown.push((isa, 1, on_threads(1, isa)));
-            flown.push((isa, 3, on_threads(3, isa)));
-        }
+    for isa in Isa::all() {
+        flown.push((isa.name(), 1, on_threads(1, isa)));
+        flown.push((isa.name(), 3, on_threads(3, isa)));
     }
+    let one_lane: Vec<RunMetrics> = flights
+        .par_iter()
+        .step_by(5)
+        .map(|f| measure_scalar(f, &config, &mut ()))
+        .collect();
+    let bits = |m: &RunMetrics| -> Vec<u64> {
+        RunMetrics::NAMES
+            .iter()
+            .map(|n| m.get(n).unwrap())
+            .chain(m.theta_final.iter().chain(&m.gamma_final).copied())
+            .map(f64::to_bits)
+            .collect()
+    };
     for (isa, threads, runs) in flown {
         for (i, (a, b)) in reference.iter().zip(&runs).enumerate() {
-            let bits = |m: &RunMetrics| -> Vec<u64> {
-                RunMetrics::NAMES
-                    .iter()
-                    .map(|n| m.get(n).unwrap())
-                    .chain(m.theta_final.iter().chain(&m.gamma_final).copied())
-                    .map(f64::to_bits)
-                    .collect()
-            };
-            let on = format!("flight {i} on {} with {threads} threads", isa.name());
+            let on = format!("flight {i} on {isa} with {threads} threads");
             assert_eq!(a.outcome, b.outcome, "{on}");
             assert_eq!(bits(a), bits(b), "{on}");
         }
+    }
+    for (k, b) in one_lane.iter().enumerate() {
+        let (i, a) = (5 * k, &reference[5 * k]);
+        assert_eq!(a.outcome, b.outcome, "flight {i} on one lane");
+        assert_eq!(bits(a), bits(b), "flight {i} on one lane");
     }
 }

@@ -5,7 +5,7 @@ use adaptmc::law::{Controller, Covariance, EMod, Gain, GainUpdate, Law, Ocm, Sig
 use adaptmc::metrics::measure;
 use adaptmc::model::Model;
 use adaptmc::sim::{
-    Actuator, Command, Flight, Integrator, Observer, Sample, SensorNoise, SimConfig, fly,
+    Actuator, Command, Flight, Integrator, Observer, Sample, SensorNoise, SimConfig,
 };
 use proptest::prelude::*;
 
@@ -26,7 +26,7 @@ fn record(controller: Controller, seconds: f64) -> Vec<f64> {
     let flight = Flight::new(Model::gtm_pitch(1.0), controller, 0.05, Command::step(0.1));
     let config = SimConfig::new(seconds, 0.001, Integrator::Rk4).unwrap();
     let mut rec = Record::default();
-    fly(&flight, &config, &mut rec);
+    measure(&flight, &config, &mut rec);
     rec.0
 }
 
@@ -112,7 +112,7 @@ fn gain_normalization_divides_the_gain_by_one_plus_phi_r_phi() {
         worst: 0.0,
         smallest_scale: 1.0,
     };
-    fly(&flight, &config, &mut check);
+    measure(&flight, &config, &mut check);
     assert!(check.worst < 1e-15, "{}", check.worst);
     assert!(
         check.smallest_scale < 0.2,
@@ -166,7 +166,7 @@ proptest! {
         let flight = Flight::new(Model::gtm_pitch(1.0), projected(beta, eta, r0), delay_ms / 1e3, Command::step(step));
         let config = SimConfig::new(8.0, 0.002, Integrator::Rk4).unwrap();
         let mut max = MaxGammaNorm(0.0);
-        fly(&flight, &config, &mut max);
+        measure(&flight, &config, &mut max);
         prop_assert!(max.0 <= r0 * (1.0 + 1e-12), "max |Gamma| {} > R0 {}", max.0, r0);
     }
 
@@ -221,7 +221,7 @@ fn projection_binds_when_the_gain_grows() {
         let flight = Flight::new(Model::gtm_pitch(1.0), c, 0.0, Command::step(0.1));
         let config = SimConfig::new(8.0, 0.002, Integrator::Rk4).unwrap();
         let mut max = MaxGammaNorm(0.0);
-        fly(&flight, &config, &mut max);
+        measure(&flight, &config, &mut max);
         max.0
     };
     assert!(run(grow(None)) > 1e6);
@@ -238,7 +238,7 @@ fn reset_restores_the_gain_when_the_error_grows() {
     });
     let flight = Flight::new(Model::gtm_pitch(1.0), c, 0.05, Command::step(0.1));
     let config = SimConfig::new(10.0, 0.001, Integrator::Rk4).unwrap();
-    let flown = fly(&flight, &config, &mut ());
+    let flown = measure(&flight, &config, &mut ());
     assert!(flown.resets >= 1, "{flown:?}");
 }
 

@@ -10,6 +10,7 @@ mod nights;
 mod oracle;
 mod pictures;
 mod readme;
+mod reference;
 mod resume;
 mod rewrite;
 mod support;

@@ -43,7 +43,7 @@ impl Observer for Samples {
     }
 }
 
-/// Flies `flight` in the kernel (`measure`) and in the scalar simulator, with their samples.
+/// Flies `flight` on the widest block (`measure`) and on one lane, with their samples.
 fn both(flight: &Flight, config: &SimConfig) -> [(RunMetrics, Vec<Kept>); 2] {
     let mut a = Samples::default();
     let kernel = measure(flight, config, &mut a);
@@ -99,7 +99,7 @@ fn every_metric_is_what_the_samples_say() {
     flights.push(noisy);
     let cutoff = model.design.reference_bandwidth_rad_s;
     for flight in &flights {
-        for (path, (m, s)) in ["kernel", "scalar"].iter().zip(both(flight, &config)) {
+        for (path, (m, s)) in ["block", "one lane"].iter().zip(both(flight, &config)) {
             let what = |name: &str| format!("{} {path} {name}", flight.controller);
             let e = |k: &Kept| -> Vec<f64> { k.xm.iter().zip(&k.x).map(|(a, b)| a - b).collect() };
             let (mut ise, mut e2) = (0.0, 0.0);
@@ -239,7 +239,7 @@ fn each_law_moves_theta_and_gamma_as_the_paper_writes_it() {
         let c = Controller { law, gain };
         let mut flight = Flight::new(model.clone(), c, 0.0, Command::step(0.1));
         flight.x0 = vec![0.03, -0.02, 0.05];
-        for (path, (m, s)) in ["kernel", "scalar"].iter().zip(both(&flight, &config)) {
+        for (path, (m, s)) in ["block", "one lane"].iter().zip(both(&flight, &config)) {
             assert_eq!(m.substeps_max, 1, "{c} {path}: one step a sample");
             let (before, after) = (&s[1], &s[2]);
             let (theta_dot, gamma_dot) = hand_derived(&model, &c, before);
@@ -280,7 +280,7 @@ fn the_rate_limit_bounds_max_abs_du() {
             position_limit: None,
             rate_limit: Some(0.5),
         };
-        for (path, (m, _)) in ["kernel", "scalar"].iter().zip(both(&flight, &config)) {
+        for (path, (m, _)) in ["block", "one lane"].iter().zip(both(&flight, &config)) {
             assert!(
                 m.max_abs_du_rad_s <= 0.5 * (1.0 + 1e-9),
                 "{p} {path}: {} rad/s past the 0.5 rad/s limit",

@@ -122,9 +122,17 @@ fn every_toml_block_of_the_readme_loads_as_what_it_is() {
 
 #[test]
 fn every_shipped_campaign_validates() {
-    let mut files: Vec<_> = std::fs::read_dir("campaigns")
-        .unwrap()
-        .map(|e| e.unwrap().path())
+    let list = |dir: &str| -> Vec<std::path::PathBuf> {
+        std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect()
+    };
+    // campaigns/plants/ holds the plant speed comparison's campaigns (scripts/plant-speed.sh).
+    let mut files: Vec<_> = list("campaigns")
+        .into_iter()
+        .filter(|f| !f.ends_with("plants"))
+        .chain(list("campaigns/plants"))
         .collect();
     files.sort();
     assert!(files.len() >= 4, "{files:?}");

@@ -3,8 +3,7 @@
 //! sees (eqs. 41, 42).
 //!
 //! Each adjustment is a unit in its own file: its parameters' checks and its maths, written
-//! once against [`crate::law::Real`], which both simulators fly (the scalar one on `f64`, the
-//! kernel on lanes):
+//! once against [`crate::law::Real`], which the closed loop flies on lanes:
 //!
 //! | adjustment      | file               | paper       |
 //! |-----------------|--------------------|-------------|
@@ -47,8 +46,8 @@ pub struct Gain {
 }
 
 /// Products of the gain Γ (m × m, symmetric, read through `gamma(i, j)`) that the laws and
-/// adjustments work from, computed in one order by both simulators, so that both get the same
-/// bits from them. Each sum starts from its first product and adds the others with fused
+/// adjustments work from, computed in one order, so that every block width gets the same bits
+/// from them. Each sum starts from its first product and adds the others with fused
 /// multiply-adds ([`dot`]): half the operations of products and sums, and one rounding a term.
 ///
 /// ΓΦ into `out` (m numbers).
@@ -95,9 +94,14 @@ pub fn quadratic<T: Real>(gamma: impl Fn(usize, usize) -> T, v: &[T]) -> T {
 #[inline(always)]
 pub fn inner<T: Real>(a: impl Fn(usize, usize) -> T, b: impl Fn(usize, usize) -> T, m: usize) -> T {
     let mut s = a(0, 0) * b(0, 0);
-    for k in 1..m * m {
-        let (i, j) = (k / m, k % m);
-        s = a(i, j).mul_add(b(i, j), s);
+    for j in 1..m {
+        s = a(0, j).mul_add(b(0, j), s);
+    }
+    // Row by row (no division of a flat index: m may be known only at run time).
+    for i in 1..m {
+        for j in 0..m {
+            s = a(i, j).mul_add(b(i, j), s);
+        }
     }
     s
 }

@@ -347,78 +347,6 @@ impl<const W: usize> Mask<W> {
     }
 }
 
-/// A symmetric M × M matrix of lanes (the gain Γ, M ≤ 4): only its upper triangle is kept
-/// and integrated, row by row in one flat array of G = M (M + 1) / 2 lanes (a parameter of
-/// its own: stable Rust cannot size an array by an expression of M), which leaves fewer
-/// numbers to copy and to hold in registers; it reads whole.
-#[derive(Clone, Copy, Debug)]
-pub struct Sym<const W: usize, const M: usize, const G: usize>([Lanes<W>; G]);
-
-impl<const W: usize, const M: usize, const G: usize> Sym<W, M, G> {
-    /// Entries kept: G, which must be M (M + 1) / 2.
-    const LEN: usize = {
-        assert!(
-            G == M * (M + 1) / 2,
-            "a Sym of M x M keeps M (M + 1) / 2 entries"
-        );
-        G
-    };
-
-    /// Where entry (i, j) (or (j, i)) is kept, as [`Sym::entry`] counts.
-    #[inline(always)]
-    pub const fn entry_of(i: usize, j: usize) -> usize {
-        let (a, b) = if i <= j { (i, j) } else { (j, i) };
-        // Row a starts after the a rows above it, of M, M - 1, ... entries.
-        a * M - (a * a - a) / 2 + (b - a)
-    }
-
-    /// v I.
-    #[inline(always)]
-    pub fn diagonal(v: Lanes<W>) -> Self {
-        const { assert!(M <= 4, "a Sym holds at most 4 x 4") };
-        let _ = Self::LEN;
-        let mut s = Sym([Lanes::splat(0.0); G]);
-        for i in 0..M {
-            s.0[Self::entry_of(i, i)] = v;
-        }
-        s
-    }
-
-    /// Entry (i, j), either side of the diagonal.
-    #[inline(always)]
-    pub fn at(&self, i: usize, j: usize) -> Lanes<W> {
-        self.0[Self::entry_of(i, j)]
-    }
-
-    /// Calls `f` on each kept entry.
-    #[inline(always)]
-    pub fn for_each(&mut self, mut f: impl FnMut(&mut Lanes<W>)) {
-        for k in 0..Self::LEN {
-            f(&mut self.0[k]);
-        }
-    }
-
-    /// Kept entry k, counted row by row along the upper triangle.
-    #[inline(always)]
-    pub fn entry(&mut self, k: usize) -> &mut Lanes<W> {
-        &mut self.0[k]
-    }
-
-    /// The kept entries.
-    #[inline(always)]
-    pub fn entries(&self) -> &[Lanes<W>; G] {
-        &self.0
-    }
-
-    /// Calls `f` on each kept entry and the same entry of `other`.
-    #[inline(always)]
-    pub fn for_each_with(&mut self, other: &Self, mut f: impl FnMut(&mut Lanes<W>, &Lanes<W>)) {
-        for k in 0..Self::LEN {
-            f(&mut self.0[k], &other.0[k]);
-        }
-    }
-}
-
 impl<const W: usize> crate::law::Cond for Mask<W> {
     #[inline(always)]
     fn and(self, other: Self) -> Self {
@@ -552,35 +480,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn sym_keeps_the_upper_triangle_and_reads_whole() {
-        let mut s = Sym::<2, 4, 10>::diagonal(Lanes::splat(1.0));
-        let mut seen = std::collections::BTreeSet::new();
-        for i in 0..4 {
-            for j in i..4 {
-                assert!(
-                    seen.insert(Sym::<2, 4, 10>::entry_of(i, j)),
-                    "({i}, {j}) shares a slot"
-                );
-                assert_eq!(
-                    Sym::<2, 4, 10>::entry_of(i, j),
-                    Sym::<2, 4, 10>::entry_of(j, i)
-                );
-            }
-        }
-        assert_eq!(
-            seen.into_iter().collect::<Vec<_>>(),
-            (0..10).collect::<Vec<_>>()
-        );
-        *s.entry(Sym::<2, 4, 10>::entry_of(2, 1)) = Lanes::splat(3.0);
-        assert_eq!(s.at(1, 2), Lanes::splat(3.0));
-        // ‖I + 3 (e1 e2ᵀ + e2 e1ᵀ)‖² = 4 + 2 · 9.
-        assert_eq!(
-            crate::law::gain::norm2(|i, j| s.at(i, j), 4),
-            Lanes::splat(22.0)
-        );
-    }
-
-    #[test]
     fn lanes_compute_lane_by_lane() {
         let (a, c) = (Lanes([1.0, -2.0]), Lanes([3.0, 4.0]));
         let b = Lanes::splat(2.0);
@@ -612,7 +511,7 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn eight_lanes_round_as_the_lane_loop() {
-        if super::super::Isa::widest() != super::super::Isa::Avx512 {
+        if super::super::Isa::available("avx512").is_err() {
             return;
         }
         // SAFETY: the machine has AVX-512 (F, DQ, VL) and FMA.
