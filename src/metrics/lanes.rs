@@ -243,12 +243,11 @@ impl<const W: usize> Watch<W> for LaneRecorder<'_, W> {
             self.hand_over(stopped);
         }
         // e = xm - x, taken again in each loop rather than kept.
-        let e = |i: usize| b.xm[i] - b.x[i];
-        let mut e2 = e(0) * e(0);
+        let mut e2 = error(b, 0) * error(b, 0);
         for i in 1..b.x.len() {
-            e2 += e(i) * e(i);
+            e2 += error(b, i) * error(b, i);
         }
-        let theta_error = e(self.tracked);
+        let theta_error = error(b, self.tracked);
         let theta_error2 = theta_error * theta_error;
         if let Some(t_last) = self.last_t {
             let h = b.t - t_last;
@@ -265,7 +264,7 @@ impl<const W: usize> Watch<W> for LaneRecorder<'_, W> {
         self.last_e2 = e2;
         self.last_u.copy_from_slice(b.u);
         for i in 0..b.x.len() {
-            self.max_abs_e = self.max_abs_e.max(e(i).abs());
+            self.max_abs_e = self.max_abs_e.max(error(b, i).abs());
         }
         self.max_abs_theta_error = self.max_abs_theta_error.max(theta_error.abs());
         let q = b.x[self.rate];
@@ -280,7 +279,7 @@ impl<const W: usize> Watch<W> for LaneRecorder<'_, W> {
         self.max_xm_norm = self.max_xm_norm.max(xm2.sqrt());
         self.hf_q.push(q);
         self.hf_u.push(b.u[0]);
-        self.observe_verdict(b, e(self.tracked), e(self.rate));
+        self.observe_verdict(b, error(b, self.tracked), error(b, self.rate));
 
         let window = if b.t >= self.windows_from[1] {
             Some(1)
@@ -292,8 +291,8 @@ impl<const W: usize> Watch<W> for LaneRecorder<'_, W> {
         if let Some(w) = window {
             self.windows_seen[w] = true;
             for (i, (lo, hi)) in self.windows[w].iter_mut().enumerate() {
-                *lo = lo.min(e(i));
-                *hi = hi.max(e(i));
+                *lo = lo.min(error(b, i));
+                *hi = hi.max(error(b, i));
             }
             if w == 1 {
                 self.ultimate_bound = self.ultimate_bound.max(e2.sqrt());
@@ -348,4 +347,11 @@ impl<const W: usize> LaneRecorder<'_, W> {
             }
         }
     }
+}
+
+/// e_i = xm_i - x_i of a block. (A function, not a closure's body: a closure doing lane
+/// arithmetic may be left a call of its own, outside the kernel's instruction set.)
+#[inline(always)]
+fn error<const W: usize>(b: &Block<'_, W>, i: usize) -> Lanes<W> {
+    b.xm[i] - b.x[i]
 }

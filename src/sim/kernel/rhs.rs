@@ -76,6 +76,15 @@ struct LaneTracking<'a, const W: usize> {
     w: &'a [f64],
 }
 
+impl<const W: usize> LaneTracking<'_, W> {
+    /// (Θᵀ Φ)_l, as [`dot`] forms it. (A method, not a closure: a closure doing lane
+    /// arithmetic may be left a call of its own, outside the kernel's instruction set.)
+    #[inline(always)]
+    fn theta_phi(&self, l: usize, m: usize) -> Lanes<W> {
+        dot(m, |j| (self.theta[j + l * m], self.phi[j]))
+    }
+}
+
 impl<const W: usize> Tracking<Lanes<W>> for LaneTracking<'_, W> {
     #[inline(always)]
     fn s(&self, k: usize) -> Lanes<W> {
@@ -97,13 +106,12 @@ impl<const W: usize> Tracking<Lanes<W>> for LaneTracking<'_, W> {
     #[inline(always)]
     fn w_theta_phi(&self, k: usize) -> Lanes<W> {
         let (m, p) = (self.phi.len(), self.s.len());
-        let theta_phi = |l: usize| dot(m, |j| (self.theta[j + l * m], self.phi[j]));
         if p == 1 {
-            return Lanes::splat(self.w[0]) * theta_phi(0);
+            return Lanes::splat(self.w[0]) * self.theta_phi(0, m);
         }
         let mut sum = Lanes::splat(0.0);
         for l in 0..p {
-            sum = Lanes::splat(self.w[l * p + k]).mul_add(theta_phi(l), sum);
+            sum = Lanes::splat(self.w[l * p + k]).mul_add(self.theta_phi(l, m), sum);
         }
         sum
     }

@@ -76,6 +76,8 @@ pub(super) struct Stages<const W: usize, S: Shape<W>> {
     q: S::State,
     start: S::State,
     free: S::State,
+    /// ΔΓ of a free sub-step (its first entries: Γ's triangle).
+    delta: S::State,
     pub scratch: Scratch<W, S>,
 }
 
@@ -89,6 +91,7 @@ impl<const W: usize, S: Shape<W>> Stages<W, S> {
             q: state(),
             start: state(),
             free: state(),
+            delta: state(),
             scratch: Scratch::new(shape),
         }
     }
@@ -265,9 +268,15 @@ pub(super) fn sub_step<const W: usize, S: Shape<W>, L: AdaptiveLaw>(
                     Pass::Twin
                 } else {
                     st.free.clone_from(y);
+                    // ΔΓ over the triangle first: a closure that subtracted was left a call
+                    // of its own, outside the kernel's instruction set.
                     let (before, after) = (&st.start[g0..], &y[g0..]);
-                    let delta = |i, j| after[lp.entry(i, j)] - before[lp.entry(i, j)];
-                    let old = |i, j| before[lp.entry(i, j)];
+                    for ((d, a), b) in st.delta.as_mut().iter_mut().zip(after).zip(before) {
+                        *d = *a - *b;
+                    }
+                    let (delta, old) = (&st.delta, &st.start[g0..]);
+                    let delta = |i, j| delta[lp.entry(i, j)];
+                    let old = |i, j| old[lp.entry(i, j)];
                     let a = norm2(delta, m);
                     let b = inner(old, delta, m);
                     along_chord = projection::along_chord(a, b, old2 - bound2);
