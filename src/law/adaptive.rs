@@ -10,7 +10,7 @@
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use super::LawError;
-use crate::metrics::{Lanes, RunMetrics};
+use crate::metrics::{RunMetrics, Width};
 use crate::sim::{Flight, Observer, SimConfig};
 
 /// The most parameters a law may have.
@@ -243,7 +243,7 @@ pub trait LawDef: Send + Sync + 'static {
     /// [`crate::metrics::measure_block`]).
     fn measure_block(
         &self,
-        lanes: Lanes,
+        width: Width,
         flights: &[&Flight],
         config: &SimConfig,
         observers: Vec<&mut dyn Observer>,
@@ -265,12 +265,12 @@ impl<L: AdaptiveLaw> LawDef for L {
     }
     fn measure_block(
         &self,
-        lanes: Lanes,
+        width: Width,
         flights: &[&Flight],
         config: &SimConfig,
         observers: Vec<&mut dyn Observer>,
     ) -> Vec<RunMetrics> {
-        crate::metrics::measure_block::<L>(lanes, flights, config, observers)
+        crate::metrics::measure_block::<L>(width, flights, config, observers)
     }
 }
 

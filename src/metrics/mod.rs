@@ -231,7 +231,7 @@ pub fn measure_all_on(isa: Isa, flights: &[Flight], config: &SimConfig) -> Vec<R
                 .controller
                 .law
                 .def()
-                .measure_block(Lanes::On(isa), &lanes, config, Vec::new())
+                .measure_block(Width::Of(isa), &lanes, config, Vec::new())
         })
         .collect();
     let mut out: Vec<Option<RunMetrics>> = vec![None; flights.len()];
@@ -247,17 +247,17 @@ pub fn measure_all_on(isa: Isa, flights: &[Flight], config: &SimConfig) -> Vec<R
 
 /// How wide a block flies: the width of an instruction set, or one lane.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Lanes {
-    On(Isa),
+pub enum Width {
+    Of(Isa),
     One,
 }
 
-/// Flies a block of compatible flights of law `L` (at most the width of `lanes`) in the
+/// Flies a block of compatible flights of law `L` (at most `width` lanes) in the
 /// batched kernel and returns their metrics; `observers` see the samples of the first lanes.
 /// [`crate::law::LawDef::measure_block`] calls it for each law, so that a law defined
 /// anywhere, a test included, flies in the kernel.
 pub fn measure_block<L: AdaptiveLaw>(
-    lanes: Lanes,
+    width: Width,
     flights: &[&Flight],
     config: &SimConfig,
     observers: Vec<&mut dyn Observer>,
@@ -268,9 +268,9 @@ pub fn measure_block<L: AdaptiveLaw>(
         observers,
         law: std::marker::PhantomData,
     };
-    match lanes {
-        Lanes::On(isa) => kernel::run(isa, flights[0], job),
-        Lanes::One => kernel::run_one_lane(flights[0], job),
+    match width {
+        Width::Of(isa) => kernel::run(isa, flights[0], job),
+        Width::One => kernel::run_one_lane(flights[0], job),
     }
 }
 
@@ -299,17 +299,17 @@ impl<L: AdaptiveLaw> kernel::Job for Measure<'_, '_, L> {
 ///
 /// Not generic, so that the kernel is compiled once, in this crate.
 pub fn measure(flight: &Flight, config: &SimConfig, also: &mut dyn Observer) -> RunMetrics {
-    measure_on(Lanes::On(Isa::preferred()), flight, config, also)
+    measure_on(Width::Of(Isa::preferred()), flight, config, also)
 }
 
 /// Flies `flight` on a block of one lane: the same closed loop, one number where the kernel
 /// has a vector of them (the same numbers, bit for bit).
 pub fn measure_scalar(flight: &Flight, config: &SimConfig, also: &mut dyn Observer) -> RunMetrics {
-    measure_on(Lanes::One, flight, config, also)
+    measure_on(Width::One, flight, config, also)
 }
 
 fn measure_on(
-    lanes: Lanes,
+    width: Width,
     flight: &Flight,
     config: &SimConfig,
     also: &mut dyn Observer,
@@ -318,7 +318,7 @@ fn measure_on(
         .controller
         .law
         .def()
-        .measure_block(lanes, &[flight], config, vec![also]);
+        .measure_block(width, &[flight], config, vec![also]);
     let [metrics] = <[RunMetrics; 1]>::try_from(blocks).expect("one flight, one result");
     metrics
 }

@@ -467,8 +467,8 @@ impl<const W: usize, S: Shape<W>, L: AdaptiveLaw> Loop<W, S, L> {
     }
 
     /// An estimate of the largest |λ| of the closed loop's Jacobian at state `y` with the
-    /// step's measured state `x_meas` and its basis `phi`, from the fast modes the adaptive law adds (with
-    /// c = Φᵀ Γn Φ, Γn the gain the law uses):
+    /// step's measured state `x_meas` and its basis `phi`, from the fast modes the adaptive law
+    /// adds (with c = Φᵀ Γn Φ, Γn the gain the law uses):
     /// - the adaptive loop, z̈ ≈ -c Bᵀ P B z for z = Θ̃ᵀ Φ: |λ| ≈ sqrt(c λmax(Bᵀ P B));
     /// - the law's own terms ([`AdaptiveLaw::stiffness`]): OCM's damping of Θ by
     ///   ν Γn Φ Φᵀ Θ W, ν c ρ(W); σ- and e-modification's leakage, σ ‖Γn‖ and μ ‖Bᵀ P e‖ ‖Γn‖;
