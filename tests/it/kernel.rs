@@ -205,7 +205,7 @@ fn scenario(rng: &mut impl Rng, i: usize, duration: f64, model: &Model) -> Fligh
 }
 
 /// `count` random flights on each plant: the paper's aircraft (the fixed-size path) with and
-/// without a bias, and plants of 2 to 12 states and 1 to 4 inputs (the general path).
+/// without a bias, and plants of 2 to 13 states and 1 to 4 inputs (the general path).
 fn scenarios(seed: u64, count: usize, duration: f64) -> Vec<Flight> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let gtm = Model::gtm_pitch(1.0);
@@ -218,9 +218,12 @@ fn scenarios(seed: u64, count: usize, duration: f64) -> Vec<Flight> {
         .flat_map(|model| (0..count).map(|i| (i, model.clone())).collect::<Vec<_>>())
         .map(|(i, model)| scenario(&mut rng, i, duration, &model))
         .collect();
-    // The largest size asked for, on a few flights.
-    let big = random_model(&mut rng, 12, 4, true);
-    flights.extend((0..4).map(|i| scenario(&mut rng, 7 * i, duration, &big)));
+    // The largest size asked for (the most the general path's arrays have room for), and one
+    // past it (kept in vectors), on a few flights each.
+    for (n, p) in [(12, 4), (13, 2)] {
+        let big = random_model(&mut rng, n, p, true);
+        flights.extend((0..4).map(|i| scenario(&mut rng, 7 * i, duration, &big)));
+    }
     flights
 }
 

@@ -476,8 +476,8 @@ pub fn fly<const W: usize, S: Shape<W>, L: AdaptiveLaw, Wt: Watch<W>>(
             let ts = tl + h * f64::from(s);
             let rs = cmd.stages(ts, h);
             if masked {
-                before_p.clone_from(&primary.y);
-                before_t.clone_from(&twin.y);
+                shape.copy(&mut before_p, &primary.y);
+                shape.copy(&mut before_t, &twin.y);
             }
             sub_step(
                 &lp,
@@ -491,8 +491,8 @@ pub fn fly<const W: usize, S: Shape<W>, L: AdaptiveLaw, Wt: Watch<W>>(
             );
             if masked {
                 let off = on.negate();
-                take_where(primary.y.as_mut(), off, before_p.as_ref());
-                take_where(twin.y.as_mut(), off, before_t.as_ref());
+                take_where(shape.live_mut(&mut primary.y), off, shape.live(&before_p));
+                take_where(shape.live_mut(&mut twin.y), off, shape.live(&before_t));
             }
         }
         // Gain reset (eq. 40): the loop decides, its twin follows.
@@ -516,13 +516,13 @@ pub fn fly<const W: usize, S: Shape<W>, L: AdaptiveLaw, Wt: Watch<W>>(
             }
         }
         // Non-finite lanes stop.
-        let broken = all_finite(primary.y.as_ref()).negate().and(active);
+        let broken = all_finite(shape.live(&primary.y)).negate().and(active);
         if broken.any() {
             sheet.stop(broken, Stop::NonFinite, t + dt);
         }
         // Keep the twin near: restart it where it went non-finite, rescale where it drifted.
         let active = sheet.active;
-        let twin_bad = all_finite(twin.y.as_ref()).negate().and(active);
+        let twin_bad = all_finite(shape.live(&twin.y)).negate().and(active);
         if twin_bad.any() {
             track.inject(&lp, twin_bad, &mut twin, &primary);
         }

@@ -4,9 +4,11 @@
 //!
 //! Every plant flies here. The paper's aircraft (3 states, 1 input, with the state basis or
 //! the state and a bias) has sizes known when compiled ([`Fixed`]): arrays, loops the compiler
-//! unrolls. Any other plant has its sizes read at run time ([`Dynamic`]): the loops over states,
-//! basis functions and inputs are loops, the lanes stay SIMD (lanes are runs, so the vector
-//! width does not depend on the plant). [`path`] says which a flight takes.
+//! unrolls. Any other plant has its sizes read at run time: the loops over states, basis
+//! functions and inputs are loops, the lanes stay SIMD (lanes are runs, so the vector width
+//! does not depend on the plant). Its buffers are arrays with room for 12 states and 4 inputs
+//! ([`Bounded`]), or vectors for a larger plant ([`Dynamic`]). [`path`] says which a flight
+//! takes.
 
 mod block;
 mod delays;
@@ -23,7 +25,7 @@ pub(crate) use shape::{Buffer, Shape};
 pub use twin::{TWIN_BAND, TWIN_DISTANCE};
 pub(crate) use watch::{Block, Watch, send_samples};
 
-use shape::{Dynamic, Fixed};
+use shape::{Bounded, Dynamic, Fixed};
 
 use super::Flight;
 use crate::model::Plant;
@@ -184,10 +186,15 @@ pub fn path(plant: &Plant, isa: Isa) -> String {
              functions, {p} input, compiled for it"
         )
     } else {
+        let room = if Bounded::fits(plant) {
+            ""
+        } else {
+            "; more than the 12 states and 4 inputs its arrays have room for, so kept in vectors"
+        };
         format!(
             "the kernel's general path ({lanes}): {n} states, {m} basis functions, {p} \
              input{}, sizes read at run time (the fixed-size path is compiled for 3 states and \
-             1 input only)",
+             1 input only){room}",
             if p == 1 { "" } else { "s" }
         )
     }
@@ -242,25 +249,32 @@ type PaperBias = Fixed<3, 4, 20>;
 pub(crate) fn run<J: Job>(isa: Isa, flight: &Flight, job: J) -> J::Output {
     let bias = flight.model.plant.m() == 4;
     let dynamic = Dynamic::of(flight);
-    match (isa.0, fixed(&flight.model.plant), bias) {
+    let bounded = Bounded::of(flight);
+    match (isa.0, fixed(&flight.model.plant), bias, bounded) {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: an `Isa` of AVX-512 is only made where detection found these features.
-        (Kind::Avx512, true, true) => unsafe { run_avx512::<J, PaperBias>(job, Fixed) },
+        (Kind::Avx512, true, true, _) => unsafe { run_avx512::<J, PaperBias>(job, Fixed) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        (Kind::Avx512, true, false) => unsafe { run_avx512::<J, Paper>(job, Fixed) },
+        (Kind::Avx512, true, false, _) => unsafe { run_avx512::<J, Paper>(job, Fixed) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        (Kind::Avx512, false, _) => unsafe { run_avx512::<J, Dynamic>(job, dynamic) },
+        (Kind::Avx512, false, _, Some(b)) => unsafe { run_avx512::<J, Bounded>(job, b) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        (Kind::Avx512, false, _, None) => unsafe { run_avx512::<J, Dynamic>(job, dynamic) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: an `Isa` of AVX2 is only made where detection found AVX2 and FMA.
-        (Kind::Avx2, true, true) => unsafe { run_avx2::<J, PaperBias>(job, Fixed) },
+        (Kind::Avx2, true, true, _) => unsafe { run_avx2::<J, PaperBias>(job, Fixed) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        (Kind::Avx2, true, false) => unsafe { run_avx2::<J, Paper>(job, Fixed) },
+        (Kind::Avx2, true, false, _) => unsafe { run_avx2::<J, Paper>(job, Fixed) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        (Kind::Avx2, false, _) => unsafe { run_avx2::<J, Dynamic>(job, dynamic) },
+        (Kind::Avx2, false, _, Some(b)) => unsafe { run_avx2::<J, Bounded>(job, b) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        (Kind::Avx2, false, _, None) => unsafe { run_avx2::<J, Dynamic>(job, dynamic) },
         // The portable width flies every size on the general path: a check that the fixed
         // and the general path fly the same numbers, and fewer kernels to compile.
         _ => run_portable(job, dynamic),

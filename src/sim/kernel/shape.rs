@@ -10,6 +10,7 @@
 use std::ops::{Index, IndexMut, Range, RangeFrom, RangeTo};
 
 use super::Lanes;
+use crate::model::Plant;
 use crate::sim::Flight;
 
 /// A run of numbers a block keeps: an array or a vector.
@@ -96,6 +97,24 @@ pub(crate) trait Shape<const W: usize>: Copy + Send + Sync + 'static {
     fn bias(self) -> bool {
         self.m() > self.n()
     }
+
+    /// The entries of state `y` (an array's room beyond them unused).
+    #[inline(always)]
+    fn live(self, y: &Self::State) -> &[Lanes<W>] {
+        &y.as_ref()[..self.len()]
+    }
+
+    /// The entries of state `y`, to change.
+    #[inline(always)]
+    fn live_mut(self, y: &mut Self::State) -> &mut [Lanes<W>] {
+        &mut y.as_mut()[..self.len()]
+    }
+
+    /// State `from`'s entries into `to`.
+    #[inline(always)]
+    fn copy(self, to: &mut Self::State, from: &Self::State) {
+        self.live_mut(to).copy_from_slice(self.live(from));
+    }
 }
 
 /// Sizes known when compiled: N states, M basis functions, one input, and the state's
@@ -132,7 +151,7 @@ impl<const W: usize, const N: usize, const M: usize, const S: usize> Shape<W> fo
     }
 }
 
-/// Sizes read at run time, from the flight's plant.
+/// Sizes read at run time, from the flight's plant, kept in vectors: any size.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Dynamic {
     n: usize,
@@ -168,6 +187,58 @@ impl<const W: usize> Shape<W> for Dynamic {
     #[inline(always)]
     fn p(self) -> usize {
         self.p
+    }
+}
+
+/// The most states and inputs a [`Bounded`] shape has room for.
+const BOUNDED_STATES: usize = 12;
+const BOUNDED_INPUTS: usize = 4;
+
+/// Room of a [`Bounded`] shape's buffers: the state of n = 12, m = 13 (a bias), p = 4, a small
+/// vector of m p, a matrix of n².
+const ROOM_STATE: usize = {
+    let (n, m, p) = (BOUNDED_STATES, BOUNDED_STATES + 1, BOUNDED_INPUTS);
+    2 * n + m * p + m * (m + 1) / 2
+};
+const ROOM_SMALL: usize = (BOUNDED_STATES + 1) * BOUNDED_INPUTS;
+const ROOM_NUMBERS: usize = BOUNDED_STATES * BOUNDED_STATES;
+
+/// Sizes read at run time, kept in arrays with room for every plant of at most
+/// [`BOUNDED_STATES`] states and [`BOUNDED_INPUTS`] inputs. The loops are the general path's;
+/// each buffer sits at a fixed place in the kernel's stack frame, where a vector is a pointer
+/// and a length that a kernel of some forty buffers keeps reloading from the stack.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Bounded(Dynamic);
+
+impl Bounded {
+    /// The shape of `flight`'s plant, where it fits.
+    pub fn of(flight: &Flight) -> Option<Bounded> {
+        Bounded::fits(&flight.model.plant).then(|| Bounded(Dynamic::of(flight)))
+    }
+
+    /// Whether the arrays have room for `plant`.
+    pub fn fits(plant: &Plant) -> bool {
+        plant.n() <= BOUNDED_STATES && plant.p() <= BOUNDED_INPUTS
+    }
+}
+
+impl<const W: usize> Shape<W> for Bounded {
+    type State = [Lanes<W>; ROOM_STATE];
+    type Small = [Lanes<W>; ROOM_SMALL];
+    type Numbers = [f64; ROOM_NUMBERS];
+    const FIXED: bool = false;
+
+    #[inline(always)]
+    fn n(self) -> usize {
+        self.0.n
+    }
+    #[inline(always)]
+    fn m(self) -> usize {
+        self.0.m
+    }
+    #[inline(always)]
+    fn p(self) -> usize {
+        self.0.p
     }
 }
 

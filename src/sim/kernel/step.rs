@@ -120,13 +120,17 @@ fn integrate<const W: usize, S: Shape<W>, L: AdaptiveLaw>(
         scratch,
         ..
     } = st;
-    let y = y.as_mut();
+    // Every buffer cut to the state's entries: one length, so that one check of an index
+    // covers them all where the sizes are read at run time.
+    let shape = lp.shape;
+    let y = shape.live_mut(y);
+    let k1 = shape.live_mut(k1);
     if !rk4 {
-        k1.as_mut().copy_from_slice(y);
-        lp.derivative(k1.as_ref(), r[0], held, scratch, &mut Advance { y, h });
+        k1.copy_from_slice(y);
+        lp.derivative(k1, r[0], held, scratch, &mut Advance { y, h });
         return;
     }
-    let (k1, k2, p, q) = (k1.as_mut(), k2.as_mut(), p.as_mut(), q.as_mut());
+    let (k2, p, q) = (shape.live_mut(k2), shape.live_mut(p), shape.live_mut(q));
     let half = h * 0.5;
     lp.derivative(
         y,
@@ -231,7 +235,7 @@ pub(super) fn sub_step<const W: usize, S: Shape<W>, L: AdaptiveLaw>(
     let (g0, m) = (shape.gamma(), shape.m());
     // Under projection, the sub-step's start (it flies the loop again from there).
     if r0.is_some() {
-        st.start.clone_from(primary);
+        shape.copy(&mut st.start, primary);
     }
     let mut needs = Mask::splat(false);
     let (mut along_chord, mut d_free) = (zero, zero);
@@ -239,7 +243,7 @@ pub(super) fn sub_step<const W: usize, S: Shape<W>, L: AdaptiveLaw>(
     let mut pass = Pass::Free;
     loop {
         if let (Pass::Held | Pass::AtRate, Some(_)) = (pass, r0) {
-            primary.clone_from(&st.start);
+            shape.copy(primary, &st.start);
         }
         let (y, held) = match pass {
             Pass::Twin => (&mut *twin, held_t),
@@ -267,10 +271,10 @@ pub(super) fn sub_step<const W: usize, S: Shape<W>, L: AdaptiveLaw>(
                 if !needs.any() {
                     Pass::Twin
                 } else {
-                    st.free.clone_from(y);
+                    shape.copy(&mut st.free, y);
                     // ΔΓ over the triangle first: a closure that subtracted was left a call
                     // of its own, outside the kernel's instruction set.
-                    let (before, after) = (&st.start[g0..], &y[g0..]);
+                    let (before, after) = (&shape.live(&st.start)[g0..], &shape.live(y)[g0..]);
                     for ((d, a), b) in st.delta.as_mut().iter_mut().zip(after).zip(before) {
                         *d = *a - *b;
                     }
@@ -293,7 +297,7 @@ pub(super) fn sub_step<const W: usize, S: Shape<W>, L: AdaptiveLaw>(
             (Pass::AtRate, Some(r0)) => {
                 // Lanes that needed it flew again at their rate; the others keep the free
                 // sub-step.
-                take_where(y.as_mut(), needs.negate(), st.free.as_ref());
+                take_where(shape.live_mut(y), needs.negate(), shape.live(&st.free));
                 let back = projection::back_on_bound(lp.gamma_norm2(y.as_ref()), r0);
                 scale = Lanes::select(needs, back, one);
                 scale_gamma(shape, y.as_mut(), scale);

@@ -63,7 +63,8 @@ impl<const W: usize> Track<W> {
         primary: &Replica<W, S>,
     ) {
         let n = lp.shape.n();
-        take_where(twin.y.as_mut(), m, primary.y.as_ref());
+        let shape = lp.shape;
+        take_where(shape.live_mut(&mut twin.y), m, shape.live(&primary.y));
         twin.delays.take_where(m, &primary.delays);
         take_where(
             &mut twin.u_last.as_mut()[..lp.shape.p()],
@@ -105,7 +106,11 @@ impl<const W: usize> Track<W> {
             .and(active);
         if far.any() {
             let scale = Lanes::select(far, ratio.recip(), Lanes::splat(1.0));
-            blend(twin.y.as_mut(), primary.y.as_ref(), scale);
+            blend(
+                lp.shape.live_mut(&mut twin.y),
+                lp.shape.live(&primary.y),
+                scale,
+            );
             blend(
                 &mut twin.u_last.as_mut()[..lp.shape.p()],
                 primary.u_last.as_ref(),
