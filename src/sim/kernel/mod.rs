@@ -187,9 +187,14 @@ pub fn path(plant: &Plant, isa: Isa) -> String {
         )
     } else {
         let room = if Bounded::fits(plant) {
-            ""
+            String::new()
         } else {
-            "; more than the 12 states and 4 inputs its arrays have room for, so kept in vectors"
+            format!(
+                "; more than the {} states and {} inputs its arrays have room for, so kept in \
+                 vectors",
+                shape::BOUNDED_STATES,
+                shape::BOUNDED_INPUTS
+            )
         };
         format!(
             "the kernel's general path ({lanes}): {n} states, {m} basis functions, {p} \

@@ -191,8 +191,8 @@ impl<const W: usize> Shape<W> for Dynamic {
 }
 
 /// The most states and inputs a [`Bounded`] shape has room for.
-const BOUNDED_STATES: usize = 12;
-const BOUNDED_INPUTS: usize = 4;
+pub(crate) const BOUNDED_STATES: usize = 12;
+pub(crate) const BOUNDED_INPUTS: usize = 4;
 
 /// Room of a [`Bounded`] shape's buffers: the state of n = 12, m = 13 (a bias), p = 4, a small
 /// vector of m p, a matrix of n².
