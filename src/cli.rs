@@ -420,6 +420,11 @@ pub struct SimArgs {
     /// never split); beyond it the run stops as integrator_limit, with the dt it needs.
     #[arg(long, default_value_t = crate::sim::SimConfig::MAX_SUBSTEPS, value_parser = clap::value_parser!(u32).range(1..))]
     pub max_substeps: u32,
+    /// Longest an undecided run may fly (s): it flies again for twice as long, and so on up to
+    /// this, until its verdict is decided. Default 4 times the duration; the duration itself
+    /// never extends a run.
+    #[arg(long, value_parser = finite, allow_negative_numbers = true)]
+    pub extend_until_decided_s: Option<f64>,
 }
 
 #[derive(Debug, Args)]

@@ -22,12 +22,14 @@ pub struct Table1Settings {
 }
 
 impl Default for Table1Settings {
-    /// A 0.1 rad step at t = 0 from rest, 60 s runs at dt = 1 ms with RK4; delays scanned every
-    /// 10 ms up to 700 ms, then bisected to 1 ms.
+    /// A 0.1 rad step at t = 0 from rest, 60 s runs at dt = 1 ms with RK4 (undecided runs
+    /// flown on up to 240 s); delays scanned every 10 ms up to 700 ms, then bisected to 1 ms.
     fn default() -> Self {
         Table1Settings {
             step_rad: 0.1,
-            sim: SimConfig::new(60.0, 0.001, Integrator::Rk4).expect("valid"),
+            sim: SimConfig::new(60.0, 0.001, Integrator::Rk4)
+                .expect("valid")
+                .extended(),
             search: Search {
                 max_s: 0.7,
                 grid_s: 0.01,

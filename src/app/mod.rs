@@ -136,11 +136,20 @@ impl PlantArgs {
 impl SimArgs {
     fn config(&self, default_duration_s: f64) -> Result<SimConfig> {
         let duration = self.duration_s.unwrap_or(default_duration_s);
-        let mut config = SimConfig::new(duration, self.dt_s, self.integrator).map_err(|e| {
-            let text = e.to_string().replace("duration_s", "--duration-s");
+        let flag = |e: crate::sim::SimError| {
+            let text = e
+                .to_string()
+                .replace("extend_until_decided_s", "--extend-until-decided-s");
+            let text = text.replace("duration_s", "--duration-s");
             anyhow::anyhow!(text.replace("dt_s", "--dt-s"))
-        })?;
+        };
+        let mut config = SimConfig::new(duration, self.dt_s, self.integrator).map_err(flag)?;
         config.max_substeps = self.max_substeps;
+        config.extend_until_decided_s = Some(
+            self.extend_until_decided_s
+                .unwrap_or(SimConfig::EXTENSION_FACTOR * duration),
+        );
+        config.validate().map_err(flag)?;
         Ok(config)
     }
 }
@@ -181,6 +190,8 @@ fn metrics_json(m: &crate::metrics::RunMetrics) -> serde_json::Map<String, serde
         );
     }
     out.insert("rho_bound_note".into(), m.rho_bound_note.into());
+    out.insert("undecided_reason".into(), m.undecided_reason.into());
+    out.insert("extended_because".into(), m.extended_because.into());
     out.insert("theta_final".into(), m.theta_final.clone().into());
     let side = (m.gamma_final.len() as f64).sqrt().round() as usize;
     let rows: Vec<Vec<f64>> = m

@@ -39,6 +39,7 @@ pub fn run(args: &ReproduceArgs) -> Result<u8> {
                 "theta_star_scale": 1.0,
                 "command": format!("pitch-attitude step of {} rad at t = 0 from rest", settings.step_rad),
                 "duration_s": sim.duration_s,
+                "extend_until_decided_s": sim.extend_until_decided_s,
                 "dt_s": sim.dt_s,
                 "integrator": sim.integrator.to_string(),
                 "grid_ms": search.grid_s * 1e3,
@@ -63,6 +64,13 @@ pub fn run(args: &ReproduceArgs) -> Result<u8> {
         if let Some(td) = r.ocm_limit.and_then(|m| m.delay_s) {
             other = format!("gamma->inf limit {:.1}", td * 1e3);
         }
+        let undecided = r.search.first_unstable_s.and_then(|at| {
+            let (_, m) = r.search.trials.iter().find(|(d, _)| *d == at)?;
+            Some(format!("{:.0} ms {}", at * 1e3, m.undecided_reason?))
+        });
+        if let Some(why) = undecided {
+            other = format!("{other}; undecided at {why}");
+        }
         let bound = if r.search.censored { ">=" } else { "" };
         println!(
             "  {:<17} {:<35} {:>7.0} {:>9} {:>9.0} {:>+8.1}  {other}",
@@ -76,14 +84,16 @@ pub fn run(args: &ReproduceArgs) -> Result<u8> {
     }
     println!(
         "\nSettings: gtm-pitch with the paper's theta*, a {} rad pitch-attitude step at t = 0 from \
-         rest,\n{} s runs at dt = {} s ({}), bisection on a {} ms grid up to {} ms then to {} ms.\n\
-         A delay is stable when its run is bounded or holds a limit cycle: it did not diverge and \
-         a small\nperturbation of it did not grow (README: how adaptmc decides a run is unstable).\n\
-         Computed in {:.1} s.",
+         rest,\n{} s runs at dt = {} s ({}; undecided runs flown on up to {} s), bisection on a {} \
+         ms grid\nup to {} ms then to {} ms. A delay is stable when its run is bounded or holds a \
+         limit cycle: it did\nnot diverge, a small perturbation of it did not grow and its \
+         adaptive gain did not drift\n(README: how adaptmc decides a run is unstable). Computed \
+         in {:.1} s.",
         settings.step_rad,
         sim.duration_s,
         sim.dt_s,
         sim.integrator,
+        sim.extend_until_decided_s.unwrap_or(sim.duration_s),
         search.grid_s * 1e3,
         search.max_s * 1e3,
         search.resolution_s * 1e3,

@@ -111,6 +111,31 @@ fn print_table(
             "s",
         ),
         (
+            "undecided_reason",
+            m.undecided_reason.unwrap_or("-").to_string(),
+            "",
+        ),
+        (
+            "extended_because",
+            m.extended_because.unwrap_or("-").to_string(),
+            "why it flew past --duration-s",
+        ),
+        (
+            "gamma_growth_per_s",
+            format!("{:+.5}", m.gamma_growth_per_s),
+            "1/s, of |Gamma| over the window",
+        ),
+        (
+            "theta_growth_per_s",
+            format!("{:+.5}", m.theta_growth_per_s),
+            "1/s, of |Theta| over the window",
+        ),
+        (
+            "saturated_share",
+            format!("{:.4}", m.saturated_share),
+            "of the window at an actuator limit",
+        ),
+        (
             "limit_cycle",
             if m.limit_cycle_amplitude_rad.is_nan() {
                 "-".to_string()

@@ -102,6 +102,8 @@ pub struct SimSection {
     pub divergence_norm: Option<Spanned<f64>>,
     /// Most sub-steps a stiff step may be split into (1: never).
     pub max_substeps: Option<Spanned<i64>>,
+    /// Longest an undecided run may fly on (s).
+    pub extend_until_decided_s: Option<Spanned<f64>>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -248,6 +248,10 @@ fn resolve_sim(ctx: &Ctx<'_>, s: &super::file::SimSection) -> Result<SimConfig, 
         integrator,
         divergence_norm: get(&s.divergence_norm, SimConfig::DIVERGENCE_NORM),
         max_substeps: SimConfig::MAX_SUBSTEPS,
+        extend_until_decided_s: Some(s.extend_until_decided_s.as_ref().map_or(
+            SimConfig::EXTENSION_FACTOR * get(&s.duration_s, DURATION_S),
+            |v| *v.get_ref(),
+        )),
     };
     let config = match &s.max_substeps {
         None => config,
@@ -269,11 +273,16 @@ fn resolve_sim(ctx: &Ctx<'_>, s: &super::file::SimSection) -> Result<SimConfig, 
         },
     };
     config.validate().map_err(|e| {
-        let span = [&s.duration_s, &s.dt_s, &s.divergence_norm]
-            .into_iter()
-            .flatten()
-            .map(Spanned::span)
-            .next();
+        let span = [
+            &s.extend_until_decided_s,
+            &s.duration_s,
+            &s.dt_s,
+            &s.divergence_norm,
+        ]
+        .into_iter()
+        .flatten()
+        .map(Spanned::span)
+        .next();
         ctx.err(span, format!("[sim]: {e}"))
     })?;
     Ok(config)

@@ -266,7 +266,12 @@ impl Campaign {
                 let mut rng = stream(self.seed, s.index as u64, STREAM_PILOT);
                 let mut holds = Vec::new();
                 let mut t = start_s;
-                while t < self.sim.duration_s {
+                // To the longest a run may fly, so that an extended run keeps its pilot busy.
+                let until = self
+                    .sim
+                    .extend_until_decided_s
+                    .unwrap_or(self.sim.duration_s);
+                while t < until {
                     let value = amplitude * (2.0 * rng.random::<f64>() - 1.0);
                     holds.push((t, value));
                     t += lo + (hi - lo) * rng.random::<f64>();

@@ -6,11 +6,15 @@
 //! lane holds after is never read. (Kept masked, each sum was a blend stored back, which the
 //! compiler makes a masked store: slow on AMD's cores, about a tenth of the kernel's time on Zen 2.)
 
+use super::verdict::Adaptation;
 use super::{HighPass, Recorder};
 use crate::sim::kernel::{Block, Lanes, Mask, Watch, send_samples};
 use crate::sim::{Flight, Flown, Observer, SimConfig};
 
 use super::RunMetrics;
+
+/// An input within this relative distance of its position limit is at it.
+const SATURATION_TOL: f64 = 1e-6;
 
 /// [`HighPass`] in lanes: one filter, W signals.
 #[derive(Clone, Copy)]
@@ -105,6 +109,12 @@ pub struct LaneRecorder<'o, const W: usize> {
     theta_star: Vec<Lanes<W>>,
     gamma: Vec<Lanes<W>>,
     gamma_scale: Lanes<W>,
+    /// Largest ‖Γ‖² (before normalization) so far: read at the window's start.
+    gamma_peak2: Lanes<W>,
+    /// Each lane's actuator position limit (infinite where it has none), a little inside, and
+    /// the lanes with an input at it at this sample.
+    position_limit: Lanes<W>,
+    saturated: Mask<W>,
 }
 
 impl<'o, const W: usize> LaneRecorder<'o, W> {
@@ -125,6 +135,11 @@ impl<'o, const W: usize> LaneRecorder<'o, W> {
             Lanes(out)
         };
         let z = Lanes::splat(0.0);
+        let limit = |l: Option<f64>| l.map_or(f64::INFINITY, |v| v * (1.0 - SATURATION_TOL));
+        let mut position_limit = Lanes::splat(f64::INFINITY);
+        for (i, f) in flights.iter().enumerate() {
+            position_limit.0[i] = limit(f.actuator.position_limit);
+        }
         let plant = &flights[0].model.plant;
         let (n, m, p) = (plant.n(), plant.m(), plant.p());
         let fifth = config.duration_s / 5.0;
@@ -164,6 +179,9 @@ impl<'o, const W: usize> LaneRecorder<'o, W> {
             theta_star: vec![z; m * p],
             gamma: vec![z; m * (m + 1) / 2],
             gamma_scale: z,
+            gamma_peak2: z,
+            position_limit,
+            saturated: Mask::splat(false),
             lanes,
         }
     }
@@ -249,6 +267,10 @@ impl<const W: usize> Watch<W> for LaneRecorder<'_, W> {
         }
         let theta_error = error(b, self.tracked);
         let theta_error2 = theta_error * theta_error;
+        let mut saturated = Mask::splat(false);
+        for u in b.u {
+            saturated = saturated.or(self.position_limit.le(u.abs()));
+        }
         if let Some(t_last) = self.last_t {
             let h = b.t - t_last;
             let half_h = Lanes::splat(0.5 * h);
@@ -259,6 +281,7 @@ impl<const W: usize> Watch<W> for LaneRecorder<'_, W> {
                 self.max_abs_du = self.max_abs_du.max(du);
             }
         }
+        self.saturated = saturated;
         self.last_t = Some(b.t);
         self.last_theta_error2 = theta_error2;
         self.last_e2 = e2;
@@ -313,6 +336,8 @@ impl<const W: usize> LaneRecorder<'_, W> {
     /// for the limit-cycle test, in the lanes past their window's start.
     #[inline(always)]
     fn observe_verdict(&mut self, b: &Block<'_, W>, tracked: Lanes<W>, rate: Lanes<W>) {
+        let gamma2 = gamma_norm2(b, self.m);
+        self.gamma_peak2 = self.gamma_peak2.max(gamma2);
         let t = Lanes::splat(b.t);
         let p = &mut self.peaks;
         let inside = b.active.and(p.window_start.le(t));
@@ -330,6 +355,15 @@ impl<const W: usize> LaneRecorder<'_, W> {
         if fresh.any() {
             for i in 0..self.lanes.len() {
                 if fresh.get(i) {
+                    if self.peaks.segment.0[i] < 0.0 {
+                        let theta2: f64 = b.theta.iter().map(|v| v.0[i] * v.0[i]).sum();
+                        let verdict = &mut self.lanes[i].verdict;
+                        verdict.before_window(self.gamma_peak2.0[i].sqrt());
+                        verdict.start_window(Adaptation {
+                            theta_norm: theta2.sqrt(),
+                            gamma_norm: gamma2.0[i].sqrt(),
+                        });
+                    }
                     self.close_segment(i);
                     let p = &mut self.peaks;
                     p.segment.0[i] = segment.0[i];
@@ -343,10 +377,27 @@ impl<const W: usize> LaneRecorder<'_, W> {
         p.best_ratio = p.best_ratio.max(b.twin_ratio);
         for (i, r) in self.lanes.iter_mut().enumerate() {
             if inside.get(i) {
-                r.verdict.keep(b.t, tracked.0[i], rate.0[i]);
+                let saturated = self.saturated.get(i);
+                r.verdict.keep(b.t, tracked.0[i], rate.0[i], saturated);
             }
         }
     }
+}
+
+/// ‖Γ‖² of a block, Γ before normalization (its upper triangle, row by row).
+#[inline(always)]
+fn gamma_norm2<const W: usize>(b: &Block<'_, W>, m: usize) -> Lanes<W> {
+    let mut sum = Lanes::splat(0.0);
+    let mut k = 0;
+    for row in 0..m {
+        for col in row..m {
+            let g = b.gamma[k];
+            let weight = Lanes::splat(if row == col { 1.0 } else { 2.0 });
+            sum = (weight * g).mul_add(g, sum);
+            k += 1;
+        }
+    }
+    sum
 }
 
 /// e_i = xm_i - x_i of a block. (A function, not a closure's body: a closure doing lane

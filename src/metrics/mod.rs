@@ -2,7 +2,8 @@
 //!
 //! The outcome says whether the loop is stable ([`verdict`]): `bounded`, `limit_cycle` (a
 //! sustained oscillation), `growing_oscillation` (unstable, not yet diverged), `undecided` (the
-//! run is too short to tell), or how it stopped: `diverged` (‖x‖ past the bound), `non_finite`,
+//! data show neither, with the reason; with `extend_until_decided_s` such a run flies again,
+//! longer), or how it stopped: `diverged` (‖x‖ past the bound), `non_finite`,
 //! `integrator_limit` (the law too stiff to integrate even in sub-steps).
 //!
 //! Every metric but the limit-cycle test (which keeps at most 8192 samples) is accumulated
@@ -15,7 +16,7 @@ pub mod verdict;
 use lanes::LaneRecorder;
 
 use theorem::Theorem;
-use verdict::{Stability, Verdict};
+use verdict::{Adaptation, Stability, Verdict};
 
 use rayon::prelude::*;
 
@@ -128,6 +129,19 @@ pub struct RunMetrics {
     pub growth_rate_se_per_s: f64,
     /// Length of the verdict's evaluation window (s).
     pub verdict_window_s: f64,
+    /// Why the verdict is `undecided` (see [`verdict::Unsettled`]); `None` otherwise.
+    pub undecided_reason: Option<&'static str>,
+    /// Growth of ‖Γ‖ (before normalization) and of ‖Θ‖ over the evaluation window: (ln of the
+    /// end's norm - ln of the window start's) / window (1/s; NaN when the run stopped early or
+    /// a norm is 0). β > 0 makes ‖Γ‖ grow at up to β.
+    pub gamma_growth_per_s: f64,
+    pub theta_growth_per_s: f64,
+    /// Share of the evaluation window's samples with an input at its position limit
+    /// (NaN when the run stopped early).
+    pub saturated_share: f64,
+    /// With `[sim] extend_until_decided_s`, why the run flew past the campaign's duration: the
+    /// undecided reason of its last shorter flight; `None` when it did not.
+    pub extended_because: Option<&'static str>,
     /// A limit cycle's amplitude in the tracked state (rad) and frequency (Hz); NaN otherwise.
     pub limit_cycle_amplitude_rad: f64,
     pub limit_cycle_frequency_hz: f64,
@@ -144,7 +158,7 @@ pub struct RunMetrics {
 
 impl RunMetrics {
     /// Names of the scalar metrics, as the result tables and campaign files spell them.
-    pub const NAMES: [&'static str; 24] = [
+    pub const NAMES: [&'static str; 27] = [
         "ise_theta",
         "l2_e",
         "max_abs_e",
@@ -162,6 +176,9 @@ impl RunMetrics {
         "growth_rate_per_s",
         "growth_rate_se_per_s",
         "verdict_window_s",
+        "gamma_growth_per_s",
+        "theta_growth_per_s",
+        "saturated_share",
         "limit_cycle_amplitude_rad",
         "limit_cycle_frequency_hz",
         "stiffness_max_per_s",
@@ -191,6 +208,9 @@ impl RunMetrics {
             "growth_rate_per_s" => self.growth_rate_per_s,
             "growth_rate_se_per_s" => self.growth_rate_se_per_s,
             "verdict_window_s" => self.verdict_window_s,
+            "gamma_growth_per_s" => self.gamma_growth_per_s,
+            "theta_growth_per_s" => self.theta_growth_per_s,
+            "saturated_share" => self.saturated_share,
             "limit_cycle_amplitude_rad" => self.limit_cycle_amplitude_rad,
             "limit_cycle_frequency_hz" => self.limit_cycle_frequency_hz,
             "stiffness_max_per_s" => self.stiffness_max_per_s,
@@ -209,8 +229,38 @@ pub fn measure_all(flights: &[Flight], config: &SimConfig) -> Vec<RunMetrics> {
     measure_all_on(Isa::preferred(), flights, config)
 }
 
-/// [`measure_all`] on a given instruction set.
+/// [`measure_all`] on a given instruction set. With `extend_until_decided_s`, the undecided
+/// runs fly again, together, for twice as long (at most that), until none is undecided or
+/// they reach it; an extended run's metrics are those of its longest flight.
 pub fn measure_all_on(isa: Isa, flights: &[Flight], config: &SimConfig) -> Vec<RunMetrics> {
+    let mut out = fly_all_on(isa, flights, config);
+    let Some(longest) = config.extend_until_decided_s else {
+        return out;
+    };
+    let mut duration = config.duration_s;
+    while duration < longest {
+        let undecided: Vec<usize> = (0..out.len())
+            .filter(|&i| out[i].outcome == Outcome::Undecided)
+            .collect();
+        if undecided.is_empty() {
+            break;
+        }
+        duration = (2.0 * duration).min(longest);
+        let longer = SimConfig {
+            duration_s: duration,
+            ..config.clone()
+        };
+        let again: Vec<Flight> = undecided.iter().map(|&i| flights[i].clone()).collect();
+        for (&i, mut m) in undecided.iter().zip(fly_all_on(isa, &again, &longer)) {
+            m.extended_because = out[i].undecided_reason;
+            out[i] = m;
+        }
+    }
+    out
+}
+
+/// Flies `flights` for `config`'s duration.
+fn fly_all_on(isa: Isa, flights: &[Flight], config: &SimConfig) -> Vec<RunMetrics> {
     // Flights that can share a block, in order: each group a list of indices.
     let mut groups: Vec<Vec<usize>> = Vec::new();
     for (i, f) in flights.iter().enumerate() {
@@ -314,6 +364,25 @@ fn measure_on(
     config: &SimConfig,
     also: &mut dyn Observer,
 ) -> RunMetrics {
+    if let Some(longest) = config.extend_until_decided_s {
+        // How long the run flies, then that flight again for the observer.
+        let mut at = SimConfig {
+            extend_until_decided_s: None,
+            ..config.clone()
+        };
+        let mut because = None;
+        while at.duration_s < longest {
+            let m = measure_on(width, flight, &at, &mut ());
+            if m.outcome != Outcome::Undecided {
+                break;
+            }
+            because = m.undecided_reason;
+            at.duration_s = (2.0 * at.duration_s).min(longest);
+        }
+        let mut m = measure_on(width, flight, &at, also);
+        m.extended_because = because;
+        return m;
+    }
     let blocks = flight
         .controller
         .law
@@ -411,6 +480,7 @@ impl Recorder {
                 config.dt_s,
                 flight.last_plant_change_s(config.duration_s),
                 &flight.command,
+                flight.model.design.reference_bandwidth_rad_s,
             ),
             theta: Vec::new(),
             theta_star: Vec::new(),
@@ -436,13 +506,18 @@ impl Recorder {
             f64::NAN
         };
         let completed = flown.stop == Stop::Completed;
-        let findings = completed.then(|| self.verdict.finish());
+        let norm = |v: &mut dyn Iterator<Item = f64>| v.map(|x| x * x).sum::<f64>().sqrt();
+        let end = Adaptation {
+            theta_norm: norm(&mut self.theta.iter().copied()),
+            gamma_norm: norm(&mut self.gamma_raw.iter().copied()),
+        };
+        let findings = completed.then(|| self.verdict.finish(end));
         let outcome = match (flown.stop, findings.map(|f| f.stability)) {
             (Stop::Diverged, _) => Outcome::Diverged,
             (Stop::NonFinite, _) => Outcome::NonFinite,
             (Stop::IntegratorLimit, _) => Outcome::IntegratorLimit,
             (Stop::Completed, Some(Stability::Unstable)) => Outcome::GrowingOscillation,
-            (Stop::Completed, Some(Stability::Undecided)) => Outcome::Undecided,
+            (Stop::Completed, Some(Stability::Undecided(_))) => Outcome::Undecided,
             (Stop::Completed, Some(Stability::LimitCycle { .. })) => Outcome::LimitCycle,
             (Stop::Completed, _) => Outcome::Bounded,
         };
@@ -459,7 +534,11 @@ impl Recorder {
         } else {
             Err("the run stopped early")
         };
-        let norm = |v: &mut dyn Iterator<Item = f64>| v.map(|x| x * x).sum::<f64>().sqrt();
+        let undecided_reason = match findings.map(|f| f.stability) {
+            Some(Stability::Undecided(why)) => Some(why.as_str()),
+            _ => None,
+        };
+        let finding = |f: fn(&verdict::Findings) -> f64| findings.as_ref().map_or(f64::NAN, f);
         RunMetrics {
             ise_theta: self.ise,
             l2_e: self.e2.sqrt(),
@@ -487,6 +566,11 @@ impl Recorder {
             growth_rate_per_s: findings.map_or(f64::NAN, |f| f.growth_rate),
             growth_rate_se_per_s: findings.map_or(f64::NAN, |f| f.growth_rate_se),
             verdict_window_s: findings.map_or(f64::NAN, |f| f.window_s),
+            undecided_reason,
+            gamma_growth_per_s: finding(|f| f.gamma_growth_per_s),
+            theta_growth_per_s: finding(|f| f.theta_growth_per_s),
+            saturated_share: finding(|f| f.saturated_share),
+            extended_because: None,
             limit_cycle_amplitude_rad,
             limit_cycle_frequency_hz,
             stiffness_max_per_s: flown.stiffness_max,

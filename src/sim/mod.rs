@@ -42,6 +42,9 @@ pub struct SimConfig {
     /// Most sub-steps a step may be split into when the adaptive law is too stiff for the
     /// integrator at dt; beyond it the run stops as `integrator_limit`.
     pub max_substeps: u32,
+    /// A run whose verdict is `undecided` flies again for twice as long, and so on up to this
+    /// duration (s), until it is decided; `None` never extends a run.
+    pub extend_until_decided_s: Option<f64>,
 }
 
 impl SimConfig {
@@ -58,6 +61,19 @@ impl SimConfig {
     /// with Γ = 3000 I up to ‖x‖ ≈ 100, ten times the default divergence bound.
     pub const MAX_SUBSTEPS: u32 = 4096;
 
+    /// How much longer than its duration an undecided run flies by default, in campaigns and
+    /// on the command line: [`SimConfig::extended`].
+    pub const EXTENSION_FACTOR: f64 = 4.0;
+
+    /// These settings with undecided runs flown on up to [`SimConfig::EXTENSION_FACTOR`]
+    /// times the duration.
+    pub fn extended(self) -> Self {
+        SimConfig {
+            extend_until_decided_s: Some(Self::EXTENSION_FACTOR * self.duration_s),
+            ..self
+        }
+    }
+
     /// Checks the settings: dt > 0, dt ≤ duration, all finite.
     pub fn new(duration_s: f64, dt_s: f64, integrator: Integrator) -> Result<Self, SimError> {
         let cfg = SimConfig {
@@ -66,6 +82,7 @@ impl SimConfig {
             integrator,
             divergence_norm: Self::DIVERGENCE_NORM,
             max_substeps: Self::MAX_SUBSTEPS,
+            extend_until_decided_s: None,
         };
         cfg.validate()?;
         Ok(cfg)
@@ -86,10 +103,25 @@ impl SimConfig {
                 self.dt_s, self.duration_s
             )));
         }
-        if self.duration_s / self.dt_s > Self::MAX_STEPS {
+        if let Some(longest) = self.extend_until_decided_s
+            && !(longest.is_finite() && longest >= self.duration_s)
+        {
             return Err(SimError::Invalid(format!(
-                "duration_s / dt_s = {:.3e} steps is more than {:.0e}; raise dt_s or shorten the run",
-                self.duration_s / self.dt_s,
+                "extend_until_decided_s = {longest} must be a duration at least duration_s = {} \
+                 (the longest an undecided run may fly)",
+                self.duration_s
+            )));
+        }
+        let longest = self.extend_until_decided_s.unwrap_or(self.duration_s);
+        if longest / self.dt_s > Self::MAX_STEPS {
+            return Err(SimError::Invalid(format!(
+                "{} / dt_s = {:.3e} steps is more than {:.0e}; raise dt_s or shorten the run",
+                if self.extend_until_decided_s.is_some() {
+                    "extend_until_decided_s"
+                } else {
+                    "duration_s"
+                },
+                longest / self.dt_s,
                 Self::MAX_STEPS
             )));
         }

@@ -91,14 +91,31 @@ fn runs_table_has_the_schema_rows_and_values() {
     let reason = column::<StringArray>(&runs, "failure_reason");
     let outcome = column::<StringArray>(&runs, "outcome");
     let theta_error = column::<Float64Array>(&runs, "max_abs_theta_error_rad");
+    let undecided_reason = column::<StringArray>(&runs, "undecided_reason");
+    let extended_because = column::<StringArray>(&runs, "extended_because");
+    let t_end = column::<Float64Array>(&runs, "t_end_s");
     for i in 0..runs.num_rows() {
         assert_eq!(failed.value(i), reason.is_valid(i));
         let should_fail = outcome.value(i) != "bounded" || theta_error.value(i) > 0.05;
         assert_eq!(failed.value(i), should_fail, "row {i}");
         assert!(
-            ["bounded", "growing_oscillation", "diverged", "non_finite"]
-                .contains(&outcome.value(i))
+            [
+                "bounded",
+                "growing_oscillation",
+                "undecided",
+                "diverged",
+                "non_finite"
+            ]
+            .contains(&outcome.value(i))
         );
+        // A reason exactly where the verdict is undecided; a run flown on flew longer.
+        assert_eq!(
+            undecided_reason.is_valid(i),
+            outcome.value(i) == "undecided"
+        );
+        if extended_because.is_valid(i) && outcome.value(i) != "diverged" {
+            assert!(t_end.value(i) > 20.0, "row {i}");
+        }
     }
     // MRAC loses stability inside the dispersed delays; no adaptation does not.
     let failures = |name: &str| {
@@ -376,6 +393,10 @@ fn campaign_errors_name_the_file_line_key_and_fix() {
         (
             "[sim]\ndt_s = 2.0\nduration_s = 1.0\n",
             "longer than duration_s",
+        ),
+        (
+            "[sim]\nduration_s = 40.0\nextend_until_decided_s = 20.0\n",
+            ":11: [sim]: extend_until_decided_s = 20 must be a duration at least duration_s = 40",
         ),
         (
             "[dispersion]\nreset_threshold = 0.01\n",

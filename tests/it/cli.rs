@@ -66,6 +66,8 @@ fn simulate_writes_csv_and_parquet_traces() {
             "ocm",
             "--duration-s",
             "2",
+            "--extend-until-decided-s",
+            "2",
             "--trace",
             path.to_str().unwrap(),
         ]);
@@ -78,6 +80,24 @@ fn simulate_writes_csv_and_parquet_traces() {
     }
     let csv = std::fs::read_to_string(dir.path().join("trace.csv")).unwrap();
     assert_eq!(csv.lines().count(), 2002);
+    // By default a run too short to decide (a 1.5 s window) flies on, and the trace is of
+    // the flight that decided it.
+    let path = dir.path().join("longer.csv");
+    let out = adaptmc_json(&[
+        "simulate",
+        "--controller",
+        "ocm",
+        "--duration-s",
+        "2",
+        "--trace",
+        path.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(out["extended_because"], "short_window");
+    let flown = out["t_end_s"].as_f64().unwrap();
+    assert!(flown > 2.0, "{out}");
+    let csv = std::fs::read_to_string(&path).unwrap();
+    assert_eq!(csv.lines().count(), (flown * 1e3).round() as usize + 2);
 }
 
 #[test]

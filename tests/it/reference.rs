@@ -58,7 +58,8 @@ use adaptmc::law::{
     Controller, Covariance, EMod, Gain, GainUpdate, Law, Mrac, NoAdaptation, Ocm, Reset, SigmaMod,
 };
 use adaptmc::metrics::verdict::{
-    DECISIVE_GROWTH, GROWTH_RATE_TOL, SIGNIFICANCE_T, Stability, Verdict,
+    Adaptation, BOUND_T, BOUNDED_GROWTH, DECISIVE_GROWTH, GROWTH_TOL_PER_BANDWIDTH, Point,
+    SIGNIFICANCE_T, Stability, Verdict,
 };
 use adaptmc::metrics::{Outcome, RunMetrics, measure_all};
 use adaptmc::model::{Basis, Design, Model, Plant};
@@ -1082,6 +1083,11 @@ struct Reference {
 }
 
 /// Flies `flight` in the reference and computes its metrics.
+/// The reference's metrics of `flight`: an independent flight for other tests' ground truth.
+pub(super) fn reference_metrics(flight: &Flight, config: &SimConfig) -> RunMetrics {
+    reference(flight, config).metrics
+}
+
 fn reference(flight: &Flight, config: &SimConfig) -> Reference {
     let mut run = Run::new(flight, config);
     let flown = run.fly();
@@ -1143,22 +1149,42 @@ fn reference(flight: &Flight, config: &SimConfig) -> Reference {
         .chain(flight.uncertainty_changes.iter().map(|c| c.at_s))
         .filter(|t| *t <= config.duration_s)
         .fold(0.0, f64::max);
-    let mut verdict = Verdict::new(config.duration_s, config.dt_s, last_change, &flight.command);
+    let bandwidth = flight.model.design.reference_bandwidth_rad_s;
+    let mut verdict = Verdict::new(
+        config.duration_s,
+        config.dt_s,
+        last_change,
+        &flight.command,
+        bandwidth,
+    );
+    let adaptation = |k: &Kept| Adaptation {
+        theta_norm: k.theta.norm(),
+        gamma_norm: k.gamma.norm(),
+    };
+    let at_limit = |k: &Kept| {
+        flight
+            .actuator
+            .position_limit
+            .is_some_and(|l| k.u.amax() >= l * (1.0 - 1e-6))
+    };
     for k in s {
-        verdict.push(
-            k.t,
-            k.twin_growth,
-            k.xm[tracked] - k.x[tracked],
-            k.xm[rate] - k.x[rate],
-        );
+        verdict.push(Point {
+            t: k.t,
+            twin_growth: k.twin_growth,
+            tracked_error: k.xm[tracked] - k.x[tracked],
+            rate_error: k.xm[rate] - k.x[rate],
+            saturated: at_limit(k),
+            adaptation: adaptation(k),
+        });
     }
-    let findings = completed.then(|| verdict.finish());
+    let end = s.last().expect("a run has samples");
+    let findings = completed.then(|| verdict.finish(adaptation(end)));
     let outcome = match (flown.end, findings.map(|f| f.stability)) {
         (End::Diverged, _) => Outcome::Diverged,
         (End::NonFinite, _) => Outcome::NonFinite,
         (End::IntegratorLimit, _) => Outcome::IntegratorLimit,
         (End::Completed, Some(Stability::Unstable)) => Outcome::GrowingOscillation,
-        (End::Completed, Some(Stability::Undecided)) => Outcome::Undecided,
+        (End::Completed, Some(Stability::Undecided(_))) => Outcome::Undecided,
         (End::Completed, Some(Stability::LimitCycle { .. })) => Outcome::LimitCycle,
         (End::Completed, _) => Outcome::Bounded,
     };
@@ -1170,7 +1196,6 @@ fn reference(flight: &Flight, config: &SimConfig) -> Reference {
         _ => (f64::NAN, f64::NAN),
     };
 
-    let end = s.last().expect("a run has samples");
     let gamma_final = &end.gamma * end.gamma_scale;
     let rho = if completed {
         rho_bound(flight, &run.eq, &end.gamma)
@@ -1199,6 +1224,14 @@ fn reference(flight: &Flight, config: &SimConfig) -> Reference {
         growth_rate_per_s: findings.map_or(f64::NAN, |f| f.growth_rate),
         growth_rate_se_per_s: findings.map_or(f64::NAN, |f| f.growth_rate_se),
         verdict_window_s: findings.map_or(f64::NAN, |f| f.window_s),
+        undecided_reason: match findings.map(|f| f.stability) {
+            Some(Stability::Undecided(why)) => Some(why.as_str()),
+            _ => None,
+        },
+        gamma_growth_per_s: findings.map_or(f64::NAN, |f| f.gamma_growth_per_s),
+        theta_growth_per_s: findings.map_or(f64::NAN, |f| f.theta_growth_per_s),
+        saturated_share: findings.map_or(f64::NAN, |f| f.saturated_share),
+        extended_because: None,
         limit_cycle_amplitude_rad: lc_amplitude,
         limit_cycle_frequency_hz: lc_frequency,
         stiffness_max_per_s: flown.stiffness_max,
@@ -1266,6 +1299,12 @@ fn differences(got: &RunMetrics, want: &Reference, rel: f64) -> Vec<String> {
             r.outcome.as_str()
         ));
     }
+    if got.undecided_reason != r.undecided_reason {
+        out.push(format!(
+            "undecided_reason {:?} vs {:?}",
+            got.undecided_reason, r.undecided_reason
+        ));
+    }
     if got.rho_bound_note.is_some() != r.rho_bound_note.is_some() {
         out.push(format!(
             "rho_bound_note {:?} vs {:?}",
@@ -1275,6 +1314,8 @@ fn differences(got: &RunMetrics, want: &Reference, rel: f64) -> Vec<String> {
     for name in RunMetrics::NAMES {
         let abs = match name {
             "growth_rate_per_s" | "growth_rate_se_per_s" => want.twin_floor,
+            // Differences of logs of norms: each norm's relative rounding over the window.
+            "gamma_growth_per_s" | "theta_growth_per_s" => rel / r.verdict_window_s,
             _ => 0.0,
         };
         let (a, b) = (got.get(name).unwrap(), r.get(name).unwrap());
@@ -1742,10 +1783,14 @@ fn adaptmc_flies_what_the_reference_flies() {
     // growth could decide it: the scenarios pass or fail on the loop, not by chance.
     for (i, r) in references.iter().enumerate() {
         let m = &r.metrics;
+        let tol = GROWTH_TOL_PER_BANDWIDTH * flights[i].0.model.design.reference_bandwidth_rad_s;
         let significant = m.growth_rate_per_s - SIGNIFICANCE_T * m.growth_rate_se_per_s;
+        let upper = m.growth_rate_per_s + BOUND_T * m.growth_rate_se_per_s;
         let margins = [
-            significant - GROWTH_RATE_TOL,
+            significant - tol,
             m.growth_rate_per_s * m.verdict_window_s - DECISIVE_GROWTH,
+            upper + tol,
+            upper - tol.max(BOUNDED_GROWTH / m.verdict_window_s),
         ];
         assert!(
             !margins.iter().any(|d| d.abs() < 1e-3),
@@ -1785,7 +1830,7 @@ fn adaptmc_flies_what_the_reference_flies() {
 /// ẋ = Ã x + B u(t - td), broken at the plant input: L(s) = K (sI - Ã)⁻¹ B. At a crossover
 /// |L(jω)| = 1 the loop closes on 1 + L(jω) e^(-jω td) = 0 for ω td = arg L(jω) - π (mod 2π);
 /// the margin is the smallest such td over the crossovers.
-fn delay_margin(a: &Matrix, b: &Matrix, k: &Matrix) -> (f64, f64) {
+pub(super) fn delay_margin(a: &Matrix, b: &Matrix, k: &Matrix) -> (f64, f64) {
     let loop_gain =
         |w: f64| (k.map(|v| Complex::new(v, 0.0)) * frequency_response(a, b, w))[(0, 0)];
     let above = |w: f64| loop_gain(w).norm() - 1.0;

@@ -20,7 +20,7 @@ fn table1_pins_what_is_known() {
     let limit = row("ocm")["ocm_limit"]["delay_ms"].as_f64().unwrap();
     assert!((limit - 81.1).abs() <= 0.5, "{limit}");
     // The simulation search finds the analytic margin of the linear loop to its resolution
-    // plus the verdict's growth tolerance (0.002 /s, about 1 ms here).
+    // plus the verdict's growth tolerance (0.001 /s, about 0.5 ms here).
     let searched = ms("none", "margin_ms");
     assert!(
         (searched - analytic).abs() <= 2.0,

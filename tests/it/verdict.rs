@@ -6,8 +6,9 @@
 use adaptmc::law::{Controller, EMod, Gain, Law, preset};
 use adaptmc::margin::{Search, nominal_margin, search};
 use adaptmc::metrics::{Outcome, RunMetrics, measure};
-use adaptmc::model::Model;
-use adaptmc::sim::{Command, Flight, Integrator, SensorNoise, SimConfig};
+use adaptmc::model::{Basis, Design, Model, Plant};
+use adaptmc::sim::{Actuator, Command, Flight, Integrator, SensorNoise, SimConfig};
+use nalgebra::DMatrix;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -78,6 +79,14 @@ fn fly(f: &Flight, seconds: f64) -> RunMetrics {
         &SimConfig::new(seconds, 0.001, Integrator::Rk4).unwrap(),
         &mut (),
     )
+}
+
+/// [`fly`] as campaigns fly by default: an undecided run flies on, up to 4 times as long.
+fn fly_extended(f: &Flight, seconds: f64) -> RunMetrics {
+    let config = SimConfig::new(seconds, 0.001, Integrator::Rk4)
+        .unwrap()
+        .extended();
+    measure(f, &config, &mut ())
 }
 
 fn unstable(o: Outcome) -> bool {
@@ -232,7 +241,8 @@ fn tally(outcomes: &[Outcome]) -> Vec<(&'static str, usize)> {
 #[test]
 fn stable_loops_raise_no_false_alarms() {
     // 2,400 stable non-adaptive loops: delays uniform in 0-500 ms (margin 563.8 ms), every
-    // command kind, sensor noise, 40 s runs as the shipped campaigns fly.
+    // command kind, sensor noise, 40 s runs as the shipped campaigns fly them (undecided runs
+    // flown on up to 160 s).
     let none = preset("none").unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(20261214);
     let nominal: Vec<Flight> = (0..2400u64)
@@ -242,7 +252,10 @@ fn stable_loops_raise_no_false_alarms() {
             noisy(flight(none, 1.0, delay, command(kind, 40.0, i)), 1000 + i)
         })
         .collect();
-    let outcomes: Vec<Outcome> = nominal.par_iter().map(|f| fly(f, 40.0).outcome).collect();
+    let outcomes: Vec<Outcome> = nominal
+        .par_iter()
+        .map(|f| fly_extended(f, 40.0).outcome)
+        .collect();
     let counts = tally(&outcomes);
     println!("non-adaptive, {} runs: {counts:?}", outcomes.len());
     assert_eq!(counts, vec![("bounded", outcomes.len())]);
@@ -260,7 +273,10 @@ fn stable_loops_raise_no_false_alarms() {
                 )
             })
             .collect();
-        let outcomes: Vec<Outcome> = flights.par_iter().map(|f| fly(f, 40.0).outcome).collect();
+        let outcomes: Vec<Outcome> = flights
+            .par_iter()
+            .map(|f| fly_extended(f, 40.0).outcome)
+            .collect();
         let counts = tally(&outcomes);
         println!(
             "{name} at {half_margin_ms} ms, {} runs: {counts:?}",
@@ -364,4 +380,220 @@ fn a_run_that_blows_up_only_numerically_is_reported_as_such() {
         coarse.t_end_s,
         fine.t_end_s
     );
+}
+
+// ---------------------------------------------------------------------------------------------
+// The second round (issue 30): saturation, damped modes under stick inputs, slow loops and
+// drifting gains, each against a truth the verdict does not see.
+
+/// A single-input plant ẋ = A x + B (u + Θ*ᵀ x) with the design u = -Kx x + Kr r, Q = I.
+fn plant(
+    a: &[&[f64]],
+    b: &[f64],
+    theta_star: &[f64],
+    kx: &[f64],
+    kr: f64,
+    (tracked, rate): (usize, usize),
+) -> Model {
+    let n = b.len();
+    let a = DMatrix::from_fn(n, n, |i, j| a[i][j]);
+    let b = DMatrix::from_column_slice(n, 1, b);
+    let theta_star = DMatrix::from_column_slice(n, 1, theta_star);
+    let mut plant = Plant::new(a, b, theta_star, Basis::State).unwrap();
+    plant.state_names = (0..n).map(|i| format!("x{i}")).collect();
+    plant.tracked = tracked;
+    plant.rate = rate;
+    let kx = DMatrix::from_row_slice(1, n, kx);
+    let kr = DMatrix::from_element(1, 1, kr);
+    let design = Design::new(&plant, kx, kr, DMatrix::identity(n, n)).unwrap();
+    Model { plant, design }
+}
+
+/// campaigns/plants/roll2.toml's roll axis with its time constants `slower` times as long:
+/// A and B divided by it, so that its crossover is `slower` times lower and its margin that
+/// many times longer.
+fn roll2(slower: f64) -> Model {
+    let s = 1.0 / slower;
+    plant(
+        &[&[0.0, s], &[0.0, -1.2 * s]],
+        &[0.0, 6.0 * s],
+        &[-0.1, 0.15],
+        &[0.6666666667, 0.2666666667],
+        0.6666666667,
+        (0, 1),
+    )
+}
+
+/// A 4-state lateral-directional plant (sideslip, roll rate, yaw rate, bank), bank tracked.
+fn lateral4() -> Model {
+    plant(
+        &[
+            &[-0.09, 0.05, -1.0, 0.04],
+            &[-4.0, -1.2, 0.4, 0.0],
+            &[1.5, -0.05, -0.25, 0.0],
+            &[0.0, 1.0, 0.0, 0.0],
+        ],
+        &[0.0, 8.0, -0.2, 0.0],
+        &[-0.15, 0.12, 0.0, 0.0],
+        &[1.7679528163, 0.28796054, 0.0184215987, 0.5803292371],
+        0.5944006753,
+        (3, 1),
+    )
+}
+
+/// The analytic delay margin (s) and crossover (rad/s) of the non-adaptive loop on the
+/// uncertain plant, from the reference's own frequency response.
+fn analytic(model: &Model) -> (f64, f64) {
+    crate::reference::delay_margin(&model.plant.uncertain_a(), &model.plant.b, &model.design.kx)
+}
+
+#[test]
+fn a_saturated_oscillation_is_not_called_bounded() {
+    // The issue's case: ocm-cov at 80 ms, a 0.5 rad step, the elevator limited to 0.35 rad
+    // and 1 rad/s. The truth: the independent reference, flown 300 s, still swings in its
+    // last fifth.
+    let mut f = flight(preset("ocm-cov").unwrap(), 1.0, 80.0, Command::step(0.5));
+    f.actuator = Actuator {
+        position_limit: Some(0.35),
+        rate_limit: Some(1.0),
+    };
+    let long = SimConfig::new(300.0, 0.001, Integrator::Rk4).unwrap();
+    let truth = crate::reference::reference_metrics(&f, &long);
+    assert!(truth.ultimate_bound_e > 0.1, "{truth:?}");
+
+    let m = fly(&f, 40.0);
+    assert_eq!(m.outcome, Outcome::Undecided, "{m:?}");
+    assert_eq!(m.undecided_reason, Some("saturated"));
+    assert!(m.saturated_share > 0.1, "{m:?}");
+    // Flown on until decided: a limit cycle, as the long flight holds.
+    let m = fly_extended(&f, 40.0);
+    assert_eq!(m.outcome, Outcome::LimitCycle, "{m:?}");
+    assert_eq!(m.extended_because, Some("saturated"));
+    assert!(
+        m.t_end_s > 40.0 && m.limit_cycle_amplitude_rad > 0.05,
+        "{m:?}"
+    );
+}
+
+#[test]
+fn damped_modes_under_stick_inputs_are_not_failed_near_the_margin() {
+    // Non-adaptive loops on two plants other than the paper's, at 97 % and 99 % of their
+    // analytic margins (stable, lightly damped) and 103 % (unstable), under pilot holds, with
+    // and without sensor noise, 60 s runs as campaigns fly them.
+    let none = preset("none").unwrap();
+    let mut runs = Vec::new();
+    for (name, model) in [("roll2", roll2(1.0)), ("lateral4", lateral4())] {
+        let (margin, crossover) = analytic(&model);
+        println!(
+            "{name}: analytic margin {:.1} ms at {crossover:.3} rad/s",
+            margin * 1e3
+        );
+        for fraction in [0.97, 0.99, 1.03] {
+            for seed in 0..4u64 {
+                for with_noise in [false, true] {
+                    let command = command("pilot", 60.0, 100 + seed);
+                    let mut f = Flight::new(model.clone(), none, fraction * margin, command);
+                    if with_noise {
+                        f.noise = Some(SensorNoise {
+                            std: vec![0.0005; model.plant.n()],
+                            seed: 200 + seed,
+                        });
+                    }
+                    let what = format!(
+                        "{name} at {fraction} x {:.1} ms, seed {seed}, noise {with_noise}",
+                        margin * 1e3
+                    );
+                    runs.push((what, f, fraction < 1.0));
+                }
+            }
+        }
+    }
+    let wrong: Vec<String> = runs
+        .par_iter()
+        .filter_map(|(what, f, stable)| {
+            let m = fly_extended(f, 60.0);
+            let right = if *stable {
+                m.outcome == Outcome::Bounded
+            } else {
+                unstable(m.outcome)
+            };
+            (!right).then(|| {
+                format!(
+                    "{what}: {} {:?} (growth {:.4} ± {:.4} /s)",
+                    m.outcome.as_str(),
+                    m.undecided_reason,
+                    m.growth_rate_per_s,
+                    m.growth_rate_se_per_s
+                )
+            })
+        })
+        .collect();
+    assert!(
+        wrong.is_empty(),
+        "{} of {} wrong:\n{}",
+        wrong.len(),
+        runs.len(),
+        wrong.join("\n")
+    );
+}
+
+#[test]
+fn a_slow_loops_margin_is_found_to_half_a_percent() {
+    // The roll axis five times slower: crossover and bandwidth five times lower, the margin
+    // five times longer. The search flies the defaults a campaign would (60 s runs flown on
+    // up to 240 s when undecided), on a grid of a twentieth of the margin.
+    let model = roll2(5.0);
+    let (margin, crossover) = analytic(&model);
+    assert!(
+        crossover < 1.0 && margin > 1.0,
+        "{margin} s at {crossover} rad/s"
+    );
+    let f = Flight::new(model, preset("none").unwrap(), 0.0, Command::step(0.1));
+    let config = SimConfig::new(60.0, 0.001, Integrator::Rk4)
+        .unwrap()
+        .extended();
+    let settings = Search {
+        max_s: 2.0 * margin,
+        grid_s: (margin / 20.0 * 1e3).round() / 1e3,
+        resolution_s: 0.001,
+    };
+    let found = search(&f, &config, &settings);
+    let error = found.margin_s / margin - 1.0;
+    println!(
+        "slow loop: found {:.1} ms, analytic {:.1} ms ({:+.3} %)",
+        found.margin_s * 1e3,
+        margin * 1e3,
+        error * 100.0
+    );
+    assert!(error.abs() <= 0.005, "{error}");
+}
+
+#[test]
+fn a_gain_growing_without_bound_is_flagged_as_drifting() {
+    // Covariance with β = 0.5: Γ̇ = β Γ - η Γ Φ Φᵀ Γ grows as e^(β t) along the directions Φ
+    // does not excite. A 60 s run is bounded in the state, and flagged.
+    let beta = preset("ocm-cov-beta0.5").unwrap();
+    let f = flight(beta, 1.0, 150.0, Command::step(0.1));
+    let m = fly(&f, 60.0);
+    assert_eq!(m.outcome, Outcome::Undecided, "{m:?}");
+    assert_eq!(m.undecided_reason, Some("gain_drift"));
+    assert!((m.gamma_growth_per_s - 0.5).abs() < 0.01, "{m:?}");
+    // The truth: the independent reference flown 200 s blows up (Γ past 1e50 overflows its
+    // update, or x diverges); adaptmc, flown on, diverges too.
+    let long = SimConfig::new(200.0, 0.001, Integrator::Rk4).unwrap();
+    let truth = crate::reference::reference_metrics(&f, &long);
+    assert!(
+        matches!(truth.outcome, Outcome::Diverged | Outcome::NonFinite),
+        "{truth:?}"
+    );
+    let m = fly_extended(&f, 60.0);
+    assert_eq!(m.outcome, Outcome::Diverged, "{m:?}");
+    assert_eq!(m.extended_because, Some("gain_drift"));
+    // β = 0 keeps ‖Γ‖ falling: no drift.
+    let m = fly(
+        &flight(preset("ocm-cov").unwrap(), 1.0, 150.0, Command::step(0.1)),
+        60.0,
+    );
+    assert_eq!(m.outcome, Outcome::Bounded, "{m:?}");
+    assert!(m.gamma_growth_per_s <= 0.0, "{m:?}");
 }
