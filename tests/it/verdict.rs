@@ -93,6 +93,41 @@ fn unstable(o: Outcome) -> bool {
     matches!(o, Outcome::GrowingOscillation | Outcome::Diverged)
 }
 
+/// Flies every (description, flight, stable) of `runs` with `fly` and asserts that each stable
+/// one is `bounded` and each other one unstable, listing those that are not.
+fn assert_judged_right(
+    runs: &[(String, Flight, bool)],
+    fly: impl Fn(&Flight) -> RunMetrics + Sync,
+) {
+    let wrong: Vec<String> = runs
+        .par_iter()
+        .filter_map(|(what, f, stable)| {
+            let m = fly(f);
+            let right = if *stable {
+                m.outcome == Outcome::Bounded
+            } else {
+                unstable(m.outcome)
+            };
+            (!right).then(|| {
+                format!(
+                    "{what}: {} {:?} (growth {:.4} ± {:.4} /s)",
+                    m.outcome.as_str(),
+                    m.undecided_reason,
+                    m.growth_rate_per_s,
+                    m.growth_rate_se_per_s
+                )
+            })
+        })
+        .collect();
+    assert!(
+        wrong.is_empty(),
+        "{} of {} wrong:\n{}",
+        wrong.len(),
+        runs.len(),
+        wrong.join("\n")
+    );
+}
+
 #[test]
 fn the_analytic_margins_are_the_known_ones() {
     let with = nominal_margin(&Model::gtm_pitch(1.0))
@@ -137,31 +172,7 @@ fn the_nominal_loop_is_judged_right_for_every_command_with_and_without_noise() {
             }
         }
     }
-    let wrong: Vec<String> = runs
-        .par_iter()
-        .filter_map(|(what, f, stable)| {
-            let m = fly(f, 60.0);
-            let right = if *stable {
-                m.outcome == Outcome::Bounded
-            } else {
-                unstable(m.outcome)
-            };
-            (!right).then(|| {
-                format!(
-                    "{what}: {} (growth {:.4}/s)",
-                    m.outcome.as_str(),
-                    m.growth_rate_per_s
-                )
-            })
-        })
-        .collect();
-    assert!(
-        wrong.is_empty(),
-        "{} of {} wrong:\n{}",
-        wrong.len(),
-        runs.len(),
-        wrong.join("\n")
-    );
+    assert_judged_right(&runs, |f| fly(f, 60.0));
 }
 
 #[test]
@@ -508,33 +519,7 @@ fn damped_modes_under_stick_inputs_are_not_failed_near_the_margin() {
             }
         }
     }
-    let wrong: Vec<String> = runs
-        .par_iter()
-        .filter_map(|(what, f, stable)| {
-            let m = fly_extended(f, 60.0);
-            let right = if *stable {
-                m.outcome == Outcome::Bounded
-            } else {
-                unstable(m.outcome)
-            };
-            (!right).then(|| {
-                format!(
-                    "{what}: {} {:?} (growth {:.4} ± {:.4} /s)",
-                    m.outcome.as_str(),
-                    m.undecided_reason,
-                    m.growth_rate_per_s,
-                    m.growth_rate_se_per_s
-                )
-            })
-        })
-        .collect();
-    assert!(
-        wrong.is_empty(),
-        "{} of {} wrong:\n{}",
-        wrong.len(),
-        runs.len(),
-        wrong.join("\n")
-    );
+    assert_judged_right(&runs, |f| fly_extended(f, 60.0));
 }
 
 #[test]
