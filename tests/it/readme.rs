@@ -128,7 +128,7 @@ fn every_shipped_campaign_validates() {
             .map(|e| e.unwrap().path())
             .collect()
     };
-    // campaigns/plants/ holds the plant speed comparison's campaigns (scripts/plant-speed.sh).
+    // campaigns/plants/ holds the plant speed comparison's campaigns (bench/plant-speed.sh).
     let mut files: Vec<_> = list("campaigns")
         .into_iter()
         .filter(|f| !f.ends_with("plants"))

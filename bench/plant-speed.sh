@@ -12,7 +12,7 @@
 # campaigns/bench.toml (the paper's plant, 512 scenarios, 40 s) is timed in every round: the
 # README's end-to-end speed, which a rewrite must keep within 5 % of main's.
 #
-#     scripts/plant-speed.sh [--peer PEER_BINARY] [ADAPTMC_BINARY] [ROUNDS]
+#     bench/plant-speed.sh [--peer PEER_BINARY] [ADAPTMC_BINARY] [ROUNDS]
 #                                                 (defaults: target/release/adaptmc, 3)
 #
 # How to read it: "runs/s" is the median over the rounds of runs (scenarios x controllers) per

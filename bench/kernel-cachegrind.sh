@@ -6,7 +6,7 @@
 # compare two builds of the kernel exactly (the kernel is bound by its loads and stores of
 # the block's state, README: Speed).
 #
-#     scripts/kernel-cachegrind.sh target/release/adaptmc [another/adaptmc ...]
+#     bench/kernel-cachegrind.sh target/release/adaptmc [another/adaptmc ...]
 #
 # Needs valgrind (Debian's package valgrind).
 set -euo pipefail

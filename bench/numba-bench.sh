@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The numba peer of adaptmc's benchmark: makes a virtual environment at ${VENV:-/tmp/numba-venv}
-# when it is missing, installs scripts/numba-requirements.txt into it, and runs
-# scripts/numba-bench.py with the arguments given (--runs, --threads, --repeat, --json, --check).
+# when it is missing, installs bench/numba-requirements.txt into it, and runs
+# bench/numba-bench.py with the arguments given (--runs, --threads, --repeat, --json, --check).
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 venv=${VENV:-/tmp/numba-venv}

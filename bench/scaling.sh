@@ -3,14 +3,14 @@
 # wall time, runs per second and seconds per 1,000 scenarios, which stay level when time grows
 # linearly in samples. The README's scaling table comes from:
 #
-#     scripts/scaling.sh campaigns/bench.toml 1000 10000 100000
+#     bench/scaling.sh campaigns/bench.toml 1000 10000 100000
 #
 # Builds the release binary first (or uses $ADAPTMC); each run writes to a temporary directory.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-campaign=${1:?usage: scripts/scaling.sh CAMPAIGN SAMPLES...}
+campaign=${1:?usage: bench/scaling.sh CAMPAIGN SAMPLES...}
 shift
-[ $# -gt 0 ] || { echo "usage: scripts/scaling.sh CAMPAIGN SAMPLES..." >&2; exit 2; }
+[ $# -gt 0 ] || { echo "usage: bench/scaling.sh CAMPAIGN SAMPLES..." >&2; exit 2; }
 if [ -z "${ADAPTMC:-}" ]; then
     cargo build --release --quiet
     ADAPTMC=target/release/adaptmc
