@@ -35,7 +35,20 @@ const FAR_TAIL: f64 = 35.0;
 const NORMAL_REACH: f64 = 9.0;
 
 /// A distribution of one campaign parameter.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// Its table form is derived (`remote = "Self"` makes the derive an inherent
+/// `Dist::deserialize`, so serde reports unknown keys and unknown `dist` names with the valid
+/// ones); the `Deserialize` impl below also takes a bare number, which an internally tagged
+/// derive cannot. `deny_unknown_fields` on an internally tagged enum applies to every variant,
+/// and serde strips the `dist` tag before the variant sees the remaining keys, so only
+/// genuinely unknown keys are rejected (tested below).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(
+    remote = "Self",
+    tag = "dist",
+    rename_all = "kebab-case",
+    deny_unknown_fields
+)]
 pub enum Dist {
     /// Always `value` (`{ dist = "fixed", value = .. }` or a bare number).
     Fixed {
@@ -79,6 +92,7 @@ pub enum Dist {
         /// The possible values, in the order written.
         values: Vec<f64>,
         /// Non-negative weights, one per value; `None` means equal weights.
+        #[serde(default)]
         weights: Option<Vec<f64>>,
     },
 }
@@ -367,7 +381,7 @@ impl<'de> Deserialize<'de> for Dist {
     }
 }
 
-/// Accepts a bare number (fixed) or a table, which goes to the derived [`DistTable`].
+/// Accepts a bare number (fixed) or a table, which goes to the derived table form.
 struct DistVisitor;
 
 impl<'de> Visitor<'de> for DistVisitor {
@@ -394,66 +408,7 @@ impl<'de> Visitor<'de> for DistVisitor {
     }
 
     fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Dist, A::Error> {
-        DistTable::deserialize(MapAccessDeserializer::new(map)).map(Dist::from)
-    }
-}
-
-/// The table form, derived so serde reports unknown keys and unknown `dist` names (with the
-/// list of valid ones). It mirrors [`Dist`] because `Dist`'s own impl must also take numbers,
-/// which an internally tagged derive cannot. `deny_unknown_fields` on an internally tagged
-/// enum applies to every variant, and serde strips the `dist` tag before the variant sees
-/// the remaining keys, so only genuinely unknown keys are rejected (tested below).
-#[derive(Deserialize)]
-#[serde(tag = "dist", rename_all = "kebab-case", deny_unknown_fields)]
-enum DistTable {
-    Fixed {
-        value: f64,
-    },
-    Uniform {
-        low: f64,
-        high: f64,
-    },
-    Normal {
-        mean: f64,
-        std: f64,
-    },
-    TruncatedNormal {
-        mean: f64,
-        std: f64,
-        low: f64,
-        high: f64,
-    },
-    LogUniform {
-        low: f64,
-        high: f64,
-    },
-    Choice {
-        values: Vec<f64>,
-        #[serde(default)]
-        weights: Option<Vec<f64>>,
-    },
-}
-
-impl From<DistTable> for Dist {
-    fn from(table: DistTable) -> Dist {
-        match table {
-            DistTable::Fixed { value } => Dist::Fixed { value },
-            DistTable::Uniform { low, high } => Dist::Uniform { low, high },
-            DistTable::Normal { mean, std } => Dist::Normal { mean, std },
-            DistTable::TruncatedNormal {
-                mean,
-                std,
-                low,
-                high,
-            } => Dist::TruncatedNormal {
-                mean,
-                std,
-                low,
-                high,
-            },
-            DistTable::LogUniform { low, high } => Dist::LogUniform { low, high },
-            DistTable::Choice { values, weights } => Dist::Choice { values, weights },
-        }
+        Dist::deserialize(MapAccessDeserializer::new(map))
     }
 }
 
