@@ -6,13 +6,13 @@ use std::path::{Path, PathBuf};
 use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand};
 
-use crate::law::{GAIN_KINDS, PRESETS, law_names, law_params};
-use crate::sim::Integrator;
+use adaptmc::law::{GAIN_KINDS, PRESETS, law_names, law_params};
+use adaptmc::sim::Integrator;
 
 /// Batch Monte Carlo robustness analysis of adaptive flight-control laws (MRAC and the optimal
 /// control modification with covariance-adjusted or normalized adaptive gains).
 #[derive(Debug, Parser)]
-#[command(name = "adaptmc", version, about, long_about = None)]
+#[command(name = "adaptmc", version, about, long_about = None, after_help = crate::app::EXIT_CODES)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -94,9 +94,8 @@ pub struct BenchArgs {
     /// Runs flown by the kernel (blocks of one lane fly a sixteenth, at least 8).
     #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub runs: u64,
-    /// Worker threads [default: all cores].
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
-    pub threads: Option<u64>,
+    #[command(flatten)]
+    pub threads: Threads,
     /// Timings taken of each; the best is reported.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=100))]
     pub repeat: u64,
@@ -116,18 +115,11 @@ pub struct RunArgs {
     /// Run directory [default: results/<campaign>/<UTC time stamp>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Override the campaign's number of scenarios.
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
-    pub samples: Option<u64>,
     /// Override the campaign's seed.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Worker threads [default: all cores].
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
-    pub threads: Option<u64>,
-    /// Print nothing but errors (no progress, no summary).
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub fly: FlyArgs,
     /// Finish the run in --out that was interrupted (a signal, a full disk, a kill): checks
     /// that the campaign file, seed and samples are the ones it started with, verifies its
     /// parts and flies only the missing scenarios.
@@ -292,19 +284,41 @@ pub struct NightlyArgs {
     /// The night's date, YYYY-MM-DD [default: today, UTC].
     #[arg(long)]
     pub date: Option<String>,
-    /// Worker threads [default: all cores].
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
-    pub threads: Option<u64>,
-    /// No progress output, only the summary lines.
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub fly: FlyArgs,
     /// Only this campaign (its name); repeat for several [default: every nightly campaign].
     #[arg(long, value_name = "NAME")]
     pub only: Vec<String>,
-    /// Scenarios of every campaign tonight, instead of each campaign's own (a quick night; its
-    /// baseline is an earlier night that flew as many, or else the latest one, with a warning).
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+}
+
+/// How campaigns fly, for `run` and `nightly`.
+#[derive(Debug, Clone, Args)]
+pub struct FlyArgs {
+    /// Scenarios to fly instead of the campaign's own `samples` (nightly: of every campaign, a
+    /// quick night, whose baseline is an earlier night that flew as many, or else the latest
+    /// one, with a warning).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
     pub samples: Option<u64>,
+    #[command(flatten)]
+    pub threads: Threads,
+    /// No progress bar or lines (run: print nothing but errors; nightly: only the summaries).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Worker threads.
+#[derive(Debug, Clone, Copy, Args)]
+pub struct Threads {
+    /// Worker threads [default: all cores].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
+    threads: Option<u64>,
+}
+
+impl Threads {
+    /// The count asked for; `None` for all cores.
+    pub fn get(self) -> Option<usize> {
+        self.threads.map(|t| t as usize)
+    }
 }
 
 /// The controller: a preset, optionally with parameters changed.
@@ -347,7 +361,7 @@ pub struct ControllerArgs {
 }
 
 /// The laws' parameters as flags: a `--NAME` for every parameter of every law in
-/// [`crate::law::LAWS`], made from the laws' own parameter lists.
+/// [`adaptmc::law::LAWS`], made from the laws' own parameter lists.
 #[derive(Debug, Clone, Default)]
 pub struct LawParams(pub Vec<(&'static str, f64)>);
 
@@ -418,7 +432,7 @@ pub struct SimArgs {
     pub integrator: Integrator,
     /// Most sub-steps a step may be split into when the adaptive law is too stiff for dt (1:
     /// never split); beyond it the run stops as integrator_limit, with the dt it needs.
-    #[arg(long, default_value_t = crate::sim::SimConfig::MAX_SUBSTEPS, value_parser = clap::value_parser!(u32).range(1..))]
+    #[arg(long, default_value_t = adaptmc::sim::SimConfig::MAX_SUBSTEPS, value_parser = clap::value_parser!(u32).range(1..))]
     pub max_substeps: u32,
     /// Longest an undecided run may fly (s): it flies again for twice as long, and so on up to
     /// this, until its verdict is decided. Default 4 times the duration; the duration itself
@@ -500,7 +514,7 @@ pub enum Reproduce {
 
 /// A run directory, with `results/<campaign>/latest` read as the run it names.
 fn run_dir(s: &str) -> Result<PathBuf, String> {
-    crate::run::dir::resolve_latest(std::path::Path::new(s))
+    adaptmc::run::dir::resolve_latest(std::path::Path::new(s))
 }
 
 fn finite(s: &str) -> Result<f64, String> {

@@ -3,11 +3,14 @@
 //! The data flow, one module a step: [`model`] (plant, reference model, design) and [`law`]
 //! (adaptive laws and gains) make a closed loop that [`sim`] flies; [`metrics`] turns its samples
 //! into the numbers of a run; [`margin`] searches time-delay margins; [`reproduce`] checks the
-//! paper's Table 1.
+//! paper's Table 1; [`campaign`] and [`run`] fly campaigns into run directories of Parquet
+//! tables ([`table`], [`summary`]) that [`gate`] and [`report`] judge.
+//!
+//! The library prints nothing and never exits: its functions return results, verdicts and
+//! statuses, and report progress through [`run::Events`]. The `adaptmc` command (its `cli`
+//! and `app` modules, in the binary) prints them and chooses the exit code.
 
-pub mod app;
 pub mod campaign;
-pub mod cli;
 pub mod gate;
 pub mod law;
 pub mod margin;

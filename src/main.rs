@@ -1,4 +1,7 @@
-//! The adaptmc command: parse, run, map the outcome to an exit code.
+//! The adaptmc command: parse, run, exit.
+
+mod app;
+mod cli;
 
 use std::process::ExitCode;
 
@@ -6,25 +9,14 @@ use clap::Parser;
 
 fn main() -> ExitCode {
     end_quietly_on_a_closed_pipe();
-    let cli = adaptmc::cli::Cli::parse();
-    if let Err(e) = adaptmc::sim::kernel::Isa::from_env() {
-        eprintln!("error: {}: {e}", adaptmc::sim::kernel::ISA_VARIABLE);
-        return ExitCode::from(adaptmc::app::EXIT_ERROR);
-    }
-    match adaptmc::app::run(cli) {
-        Ok(code) => ExitCode::from(code),
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(adaptmc::app::EXIT_ERROR)
-        }
-    }
+    app::main(cli::Cli::parse())
 }
 
 /// Output into a closed pipe (`adaptmc gate DIR --json | head -1`) ends the process as SIGPIPE
 /// ends other Unix tools, quietly. Rust ignores SIGPIPE before `main`, which makes the write an
-/// error that `println!` panics on. Every file of a run is written whole under a temporary name
-/// first, so a run ended this way leaves what SIGKILL leaves: complete parts to resume. The
-/// SIGINT and SIGTERM handlers `adaptmc run` installs are not touched.
+/// error that the print macros panic on. Every file of a run is written whole under a
+/// temporary name first, so a run ended this way leaves what SIGKILL leaves: complete parts to
+/// resume. The SIGINT and SIGTERM handlers `adaptmc run` installs are not touched.
 #[cfg(unix)]
 fn end_quietly_on_a_closed_pipe() {
     // SAFETY: signal(2) with SIG_DFL installs no handler; it runs first in main, before any

@@ -12,14 +12,14 @@ use anyhow::{Context, Result};
 use rayon::prelude::*;
 use serde_json::json;
 
-use super::EXIT_OK;
+use super::Exit;
 use crate::cli::BenchArgs;
-use crate::law::preset;
-use crate::metrics::{RunMetrics, measure_all_on, measure_scalar};
-use crate::model::Model;
-use crate::sim::kernel::Isa;
-use crate::sim::{Command, Flight, Integrator, SimConfig};
-use crate::text::count;
+use adaptmc::law::preset;
+use adaptmc::metrics::{RunMetrics, measure_all_on, measure_scalar};
+use adaptmc::model::Model;
+use adaptmc::sim::kernel::Isa;
+use adaptmc::sim::{Command, Flight, Integrator, SimConfig};
+use adaptmc::text::count;
 
 /// Copies of each loop the simulator steps: the loop and its twin.
 const COPIES: f64 = 2.0;
@@ -38,7 +38,7 @@ impl Timing {
     }
 }
 
-pub fn run(args: &BenchArgs) -> Result<u8> {
+pub fn run(args: &BenchArgs) -> Result<Exit> {
     let config = SimConfig::new(40.0, 0.001, Integrator::Rk4)?;
     let controller = preset(&args.controller).expect("clap checked the preset name");
     let flight = Flight::new(
@@ -49,10 +49,10 @@ pub fn run(args: &BenchArgs) -> Result<u8> {
     );
     let runs = args.runs as usize;
     let flights = vec![flight; runs];
-    let threads = match args.threads {
-        Some(t) => t as usize,
-        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
-    };
+    let threads = args
+        .threads
+        .get()
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let isa = match &args.isa {
         Some(name) => Isa::available(name).map_err(|e| anyhow::anyhow!("--isa: {e}"))?,
         None => Isa::preferred(),
@@ -98,7 +98,7 @@ pub fn run(args: &BenchArgs) -> Result<u8> {
             "largest_difference_in": differing,
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
-        return Ok(EXIT_OK);
+        return Ok(Exit::Ok);
     }
     println!(
         "{} at {} ms delay, 0.1 rad step, {} s at dt {} s (RK4), every metric; a run-step is \
@@ -134,7 +134,7 @@ pub fn run(args: &BenchArgs) -> Result<u8> {
         difference,
         differing
     );
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }
 
 /// Flies `flights` with `fly` on `threads` threads, `repeat` times, and keeps the fastest.

@@ -1,14 +1,16 @@
-//! `adaptmc columns`: the runs table's columns, as the README documents them.
+//! `adaptmc columns`: the runs table's columns as a Markdown table (docs/runs-table.md holds it).
 
 use anyhow::Result;
 
-use super::EXIT_OK;
-use crate::table::runs::COLUMNS;
+use super::Exit;
+use adaptmc::table::runs::COLUMNS;
 
-pub fn run() -> Result<u8> {
+pub fn run() -> Result<Exit> {
     println!("| column | unit | meaning |\n|---|---|---|");
     for c in COLUMNS {
-        println!("| `{}` | {} | {} |", c.name, c.unit, c.doc);
+        // A `|` inside a cell (|e|) would end it.
+        let cell = |text: &str| text.replace('|', "\\|");
+        println!("| `{}` | {} | {} |", c.name, cell(c.unit), cell(c.doc));
     }
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }

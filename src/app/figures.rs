@@ -2,11 +2,11 @@
 
 use anyhow::{Context, Result};
 
-use super::EXIT_OK;
+use super::Exit;
 use crate::cli::FiguresArgs;
-use crate::plot::paper::{self, FIGURES};
+use adaptmc::plot::paper::{self, FIGURES};
 
-pub fn run(args: &FiguresArgs) -> Result<u8> {
+pub fn run(args: &FiguresArgs) -> Result<Exit> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating the figures directory {}", args.out.display()))?;
     let flown = paper::fly_all();
@@ -33,5 +33,5 @@ pub fn run(args: &FiguresArgs) -> Result<u8> {
             spec.title
         );
     }
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }

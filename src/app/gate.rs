@@ -6,15 +6,15 @@ use anyhow::{Context, Result, bail};
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use super::{EXIT_OK, json_number};
-use crate::campaign::file::GateSpec;
+use super::{Exit, json_number};
 use crate::cli::{GateArgs, PlanArgs};
-use crate::gate::{self, Rule, Suite, Verdict, junit_xml};
-use crate::run::baseline::Identity;
-use crate::run::manifest::Manifest;
-use crate::run::open_complete;
-use crate::table::read::RunsTable;
-use crate::text::count;
+use adaptmc::campaign::file::GateSpec;
+use adaptmc::gate::{self, Rule, Suite, Verdict, junit_xml};
+use adaptmc::run::baseline::Identity;
+use adaptmc::run::manifest::Manifest;
+use adaptmc::run::open_complete;
+use adaptmc::table::read::RunsTable;
+use adaptmc::text::count;
 
 /// A rules file: `[[gate]]` tables and nothing else.
 #[derive(Deserialize)]
@@ -29,11 +29,16 @@ pub(super) fn load_rules(path: &Path) -> Result<Vec<Rule>> {
     let name = path.display().to_string();
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {name}"))?;
     let located = |e: toml::de::Error| {
-        crate::campaign::CampaignError::new(&name, &text, e.span(), e.message().trim().to_string())
+        adaptmc::campaign::CampaignError::new(
+            &name,
+            &text,
+            e.span(),
+            e.message().trim().to_string(),
+        )
     };
     let table: toml::Table = toml::from_str(&text).map_err(located)?;
     let specs = if table.contains_key("campaign") {
-        crate::campaign::Campaign::from_toml(&name, &text)?.gates
+        adaptmc::campaign::Campaign::from_toml(&name, &text)?.gates
     } else {
         toml::from_str::<RulesFile>(&text).map_err(located)?.gate
     };
@@ -45,7 +50,7 @@ pub(super) fn load_rules(path: &Path) -> Result<Vec<Rule>> {
     Ok(gate::resolve(&specs, &name, &text)?)
 }
 
-pub fn run(args: &GateArgs) -> Result<u8> {
+pub fn run(args: &GateArgs) -> Result<Exit> {
     let rules_path = args
         .rules
         .clone()
@@ -116,7 +121,7 @@ pub fn run(args: &GateArgs) -> Result<u8> {
         );
         print_verdicts(&verdicts, &args.dir);
     }
-    Ok(gate::exit_code(&verdicts))
+    Ok(gate::overall(&verdicts).into())
 }
 
 /// The verdicts on the run at `dir` as JSON, also kept in the run directory as `gate.json`
@@ -133,11 +138,11 @@ pub(super) fn record(
         "run_id": manifest.run_id,
         "gated_utc": jiff::Timestamp::now().strftime("%Y-%m-%dT%H:%M:%SZ").to_string(),
         "baseline": baseline.map(|d| d.display().to_string()),
-        "passed": gate::exit_code(verdicts) == 0,
+        "passed": gate::overall(verdicts) == gate::Overall::Passed,
         "verdicts": verdicts.iter().map(|v| verdict_json(v, dir)).collect::<Vec<_>>(),
     });
     let text = serde_json::to_string_pretty(&out)?;
-    if let Err(e) = crate::run::dir::write_atomic(&dir.join(GATE_FILE), text.as_bytes()) {
+    if let Err(e) = adaptmc::run::dir::write_atomic(&dir.join(GATE_FILE), text.as_bytes()) {
         eprintln!("warning: the verdicts were not kept in the run directory: {e}");
     }
     Ok(out)
@@ -206,12 +211,12 @@ pub(super) fn print_verdicts(verdicts: &[Verdict], dir: &Path) {
     }
 }
 
-pub fn plan(args: &PlanArgs) -> Result<u8> {
-    let runs = crate::stats::runs_needed(args.max_rate, args.confidence, args.allowed_failures)
+pub fn plan(args: &PlanArgs) -> Result<Exit> {
+    let runs = adaptmc::stats::runs_needed(args.max_rate, args.confidence, args.allowed_failures)
         .map_err(|e| {
-            let text = e.to_string().replace("max_rate", "--max-rate");
-            anyhow::anyhow!(text.replacen("confidence", "--confidence", 1))
-        })?;
+        let text = e.to_string().replace("max_rate", "--max-rate");
+        anyhow::anyhow!(text.replacen("confidence", "--confidence", 1))
+    })?;
     if args.json {
         println!(
             "{}",
@@ -231,5 +236,5 @@ pub fn plan(args: &PlanArgs) -> Result<u8> {
             args.confidence * 100.0
         );
     }
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }

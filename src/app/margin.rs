@@ -3,14 +3,14 @@
 use anyhow::Result;
 use serde_json::{Value, json};
 
-use super::{EXIT_OK, flight, json_number};
+use super::{Exit, flight, json_number};
 use crate::cli::MarginArgs;
-use crate::margin::{self, LinearMargin, Search, SearchResult};
+use adaptmc::margin::{self, LinearMargin, Search, SearchResult};
 
 /// Default run length of the search (s): the Table 1 settings.
 const DURATION_S: f64 = 60.0;
 
-pub fn run(args: &MarginArgs) -> Result<u8> {
+pub fn run(args: &MarginArgs) -> Result<Exit> {
     let config = args.sim.config(DURATION_S)?;
     let search = Search {
         max_s: args.search.max_ms / 1e3,
@@ -41,7 +41,7 @@ pub fn run(args: &MarginArgs) -> Result<u8> {
             "search": found.as_ref().map(|s| search_json(s, &search, &config)),
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
-        return Ok(EXIT_OK);
+        return Ok(Exit::Ok);
     }
     println!(
         "Time-delay margins of {} = {controller}\non gtm-pitch, theta* x {}{}\n",
@@ -79,10 +79,10 @@ pub fn run(args: &MarginArgs) -> Result<u8> {
             args.search.grid_ms,
             args.search.max_ms,
             args.search.resolution_ms,
-            crate::text::count(s.trials.len(), "run")
+            adaptmc::text::count(s.trials.len(), "run")
         );
     }
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }
 
 fn linear_text(m: &LinearMargin) -> String {
@@ -108,7 +108,7 @@ pub(super) fn linear_json(m: &LinearMargin) -> Value {
 pub(super) fn search_json(
     s: &SearchResult,
     search: &Search,
-    config: &crate::sim::SimConfig,
+    config: &adaptmc::sim::SimConfig,
 ) -> Value {
     json!({
         "margin_ms": s.margin_s * 1e3,

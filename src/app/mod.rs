@@ -1,12 +1,15 @@
 //! The commands behind the CLI: each resolves its arguments into settings once, calls the
-//! library and prints. Errors carry their context up to `main`, which exits with 2.
+//! library and prints. Only this module prints and chooses exit codes ([`Exit`]); errors carry
+//! their context up to [`main`], which prints them and exits with 2.
 
 mod bench;
 mod columns;
+mod exit;
 mod figures;
 mod gate;
 mod margin;
 mod nightly;
+mod progress;
 mod replay;
 mod report;
 mod reproduce;
@@ -16,19 +19,34 @@ mod signals;
 mod simulate;
 mod status;
 
+use std::process::ExitCode;
+
 use anyhow::Result;
 
 use crate::cli::{Cli, Command, ControllerArgs, PlantArgs, SimArgs};
-use crate::law::{Controller, ControllerSpec, GainSpec};
-use crate::model::Model;
-use crate::sim::{Command as Signal, Flight, SensorNoise, SimConfig};
+use adaptmc::law::{Controller, ControllerSpec, GainSpec};
+use adaptmc::model::Model;
+use adaptmc::sim::{Command as Signal, Flight, SensorNoise, SimConfig};
 
-/// Exit codes: 0 success; 1 a verdict that failed (gates); 2 bad input or an error.
-pub const EXIT_OK: u8 = 0;
-pub const EXIT_ERROR: u8 = 2;
+pub use exit::{Exit, MEANINGS as EXIT_CODES};
 
-/// Runs one parsed command line and returns the process exit code.
-pub fn run(cli: Cli) -> Result<u8> {
+/// Runs one parsed command line: its output, its errors on stderr, and its exit code.
+pub fn main(cli: Cli) -> ExitCode {
+    if let Err(e) = adaptmc::sim::kernel::Isa::from_env() {
+        eprintln!("error: {}: {e}", adaptmc::sim::kernel::ISA_VARIABLE);
+        return Exit::Error.into();
+    }
+    match run(cli) {
+        Ok(exit) => exit.into(),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            Exit::Error.into()
+        }
+    }
+}
+
+/// Runs one parsed command line and says how it ended.
+fn run(cli: Cli) -> Result<Exit> {
     match cli.command {
         Command::Run(args) => run::run(&args),
         Command::Status { dir } => status::status(&dir),
@@ -83,37 +101,21 @@ impl ControllerArgs {
                 .map(|(name, v)| (name.to_string(), (*v).into()))
                 .collect(),
         };
-        let controller = spec.resolve().map_err(flag_names)?;
-        for warning in controller.validate(model).map_err(flag_names)? {
+        let named = |e: adaptmc::law::LawError| anyhow::anyhow!(e.naming(flag));
+        let controller = spec.resolve().map_err(named)?;
+        for warning in controller.validate(model).map_err(named)? {
             eprintln!("warning: {warning}");
         }
         Ok(controller)
     }
 }
 
-/// Library errors name parameters as campaign files spell them; on the command line they are
-/// flags.
-fn flag_names(e: impl std::fmt::Display) -> anyhow::Error {
-    let mut text = e.to_string();
-    let mut names = vec![
-        "reset_threshold",
-        "projection_r0",
-        "gamma_c",
-        "norm_r",
-        "gamma",
-        "beta",
-        "eta",
-    ];
-    names.extend(crate::law::law_params().into_iter().map(|(p, _)| p.name));
-    // The longest first, so that gamma_c is not taken for gamma.
-    names.sort_by_key(|n| std::cmp::Reverse(n.len()));
-    for name in names {
-        if text.starts_with(name) {
-            text = format!("--{}{}", name.replace('_', "-"), &text[name.len()..]);
-            break;
-        }
+/// The flag of a parameter the library names as campaign files spell it.
+fn flag(name: &str) -> String {
+    match name {
+        "sensor noise" => "--noise-std".into(),
+        name => format!("--{}", name.replace('_', "-")),
     }
-    anyhow::anyhow!(text)
 }
 
 impl PlantArgs {
@@ -136,13 +138,7 @@ impl PlantArgs {
 impl SimArgs {
     fn config(&self, default_duration_s: f64) -> Result<SimConfig> {
         let duration = self.duration_s.unwrap_or(default_duration_s);
-        let flag = |e: crate::sim::SimError| {
-            let text = e
-                .to_string()
-                .replace("extend_until_decided_s", "--extend-until-decided-s");
-            let text = text.replace("duration_s", "--duration-s");
-            anyhow::anyhow!(text.replace("dt_s", "--dt-s"))
-        };
+        let flag = |e: adaptmc::sim::SimError| anyhow::anyhow!(e.naming(flag));
         let mut config = SimConfig::new(duration, self.dt_s, self.integrator).map_err(flag)?;
         config.max_substeps = self.max_substeps;
         config.extend_until_decided_s = Some(
@@ -169,7 +165,7 @@ fn flight(
     });
     flight
         .validate()
-        .map_err(|e| anyhow::anyhow!(e.to_string().replace("sensor noise", "--noise-std")))?;
+        .map_err(|e| anyhow::anyhow!(e.naming(flag)))?;
     Ok((flight, c))
 }
 
@@ -180,10 +176,10 @@ fn json_number(v: f64) -> serde_json::Value {
 
 /// Every metric of a run as JSON fields: the scalar metrics by name (NaN as null), the outcome,
 /// and Θ and the gain at the end (Γ as rows).
-fn metrics_json(m: &crate::metrics::RunMetrics) -> serde_json::Map<String, serde_json::Value> {
+fn metrics_json(m: &adaptmc::metrics::RunMetrics) -> serde_json::Map<String, serde_json::Value> {
     let mut out = serde_json::Map::new();
     out.insert("outcome".into(), m.outcome.as_str().into());
-    for name in crate::metrics::RunMetrics::NAMES {
+    for name in adaptmc::metrics::RunMetrics::NAMES {
         out.insert(
             name.into(),
             json_number(m.get(name).expect("a listed metric")),

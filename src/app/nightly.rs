@@ -6,17 +6,19 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
+use super::Exit;
 use super::gate::print_verdicts;
+use super::progress::Progress;
 use super::report::REPORT_FILE;
-use crate::campaign::Campaign;
 use crate::cli::{NightlyArgs, ReportArgs};
-use crate::gate::{self, Check, Rule, Status, Suite, Verdict, junit_xml};
-use crate::run::baseline::{self, Identity};
-use crate::run::{self, ProgressMode, RunOptions, open_complete};
-use crate::table::read::RunsTable;
-use crate::text::count;
+use adaptmc::campaign::Campaign;
+use adaptmc::gate::{self, Check, Rule, Status, Suite, Verdict, junit_xml};
+use adaptmc::run::baseline::{self, Identity};
+use adaptmc::run::{self, RunOptions, open_complete};
+use adaptmc::table::read::RunsTable;
+use adaptmc::text::count;
 
-pub fn run(args: &NightlyArgs) -> Result<u8> {
+pub fn run(args: &NightlyArgs) -> Result<Exit> {
     let date = match &args.date {
         Some(d) => d
             .parse::<jiff::civil::Date>()
@@ -53,7 +55,7 @@ pub fn run(args: &NightlyArgs) -> Result<u8> {
     println!("{}", night_line(&date, &suites));
     println!("junit: {}", junit.display());
     let all: Vec<Verdict> = suites.into_iter().flat_map(|s| s.verdicts).collect();
-    Ok(gate::exit_code(&all))
+    Ok(gate::overall(&all).into())
 }
 
 /// One campaign's night: its run into `<results>/<campaign>/<date>`, gated against its rules
@@ -64,7 +66,7 @@ fn night(
     mut campaign: Campaign,
     mut rules: Vec<Rule>,
 ) -> Result<Suite> {
-    if let Some(n) = args.samples {
+    if let Some(n) = args.fly.samples {
         campaign.samples = n as usize;
     }
     let root = args.results.join(&campaign.name);
@@ -94,15 +96,13 @@ fn night(
     }
     let out = run::dir::claim_fresh(&root.join(date))?;
     let options = RunOptions {
-        threads: args.threads.map(|t| t as usize),
-        progress: if args.quiet {
-            ProgressMode::Quiet
-        } else {
-            ProgressMode::Auto
-        },
+        threads: args.fly.threads.get(),
         ..RunOptions::new(out.clone(), run::new_run_id())
     };
-    run::run(&campaign, &options)?;
+    let progress = Progress::new(args.fly.quiet);
+    let report = run::run(&campaign, &options, &progress);
+    progress.finish();
+    report?;
     let current = RunsTable::read(&open_complete(&out)?.1)?;
     let base = chosen
         .as_ref()
@@ -149,7 +149,7 @@ fn night(
             &out
         )
     );
-    if !args.quiet {
+    if !args.fly.quiet {
         print_verdicts(&verdicts, &out);
         println!();
     }
@@ -288,10 +288,10 @@ fn summary_line(name: &str, verdicts: &[Verdict], baseline: Option<&Path>, out: 
 }
 
 fn verdict_word(verdicts: &[Verdict]) -> &'static str {
-    match gate::exit_code(verdicts) {
-        0 => "PASS",
-        1 => "FAIL",
-        _ => "ERROR",
+    match gate::overall(verdicts) {
+        gate::Overall::Passed => "PASS",
+        gate::Overall::Failed => "FAIL",
+        gate::Overall::Error => "ERROR",
     }
 }
 

@@ -5,20 +5,17 @@ use anyhow::{Context, Result, bail};
 use serde_json::json;
 
 use super::simulate::write_trace;
-use super::{EXIT_OK, metrics_json};
+use super::{Exit, metrics_json};
 use std::path::Path;
 
-use crate::campaign::Campaign;
 use crate::cli::ReplayArgs;
-use crate::plot::trace::Events;
-use crate::run::manifest::Manifest;
-use crate::run::{fly_one, open_complete};
-use crate::table::Trace;
-use crate::table::read::same_values;
-use crate::table::runs::{COLUMNS, Row, batch, find_row};
-
-/// Exit code when the replay differs from the stored row.
-const EXIT_MISMATCH: u8 = 1;
+use adaptmc::campaign::Campaign;
+use adaptmc::plot::trace::Events;
+use adaptmc::run::manifest::Manifest;
+use adaptmc::run::{fly_one, open_complete};
+use adaptmc::table::Trace;
+use adaptmc::table::read::same_values;
+use adaptmc::table::runs::{COLUMNS, Row, batch, find_row};
 
 /// The campaign a run directory flew: its copy of the campaign file, checked against the
 /// manifest, with the run's samples and seed.
@@ -38,7 +35,7 @@ pub(super) fn campaign_of(dir: &Path, manifest: &Manifest) -> Result<Campaign> {
     Ok(campaign)
 }
 
-pub fn run(args: &ReplayArgs) -> Result<u8> {
+pub fn run(args: &ReplayArgs) -> Result<Exit> {
     let (manifest, parts) = open_complete(&args.dir)?;
     let campaign = campaign_of(&args.dir, &manifest)?;
     let c = campaign
@@ -175,8 +172,8 @@ pub fn run(args: &ReplayArgs) -> Result<u8> {
         }
     }
     Ok(if differences.is_empty() {
-        EXIT_OK
+        Exit::Ok
     } else {
-        EXIT_MISMATCH
+        Exit::Failed
     })
 }

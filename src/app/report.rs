@@ -4,29 +4,29 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
-use super::EXIT_OK;
+use super::Exit;
 use super::replay::campaign_of;
 use super::show::{read_gate, read_rows, worst};
 use crate::cli::ReportArgs;
-use crate::plot::trace::{Events, figure};
-use crate::report::{Report, Worst, html};
-use crate::run::{fly_one, open_complete};
-use crate::summary::METRICS;
-use crate::table::Trace;
-use crate::table::read::RunsTable;
-use crate::table::runs::COLUMNS;
+use adaptmc::plot::trace::{Events, figure};
+use adaptmc::report::{Report, Worst, html};
+use adaptmc::run::{fly_one, open_complete};
+use adaptmc::summary::METRICS;
+use adaptmc::table::Trace;
+use adaptmc::table::read::RunsTable;
+use adaptmc::table::runs::COLUMNS;
 
 /// The report's file in the run directory unless `--out` names another.
 pub const REPORT_FILE: &str = "report.html";
 
-pub fn run(args: &ReportArgs) -> Result<u8> {
+pub fn run(args: &ReportArgs) -> Result<Exit> {
     let out = run_quietly(args)?;
     println!(
         "report of {} written to {}",
         args.dir.display(),
         out.display()
     );
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }
 
 /// Writes the report (whole, or not at all) and says where.
@@ -36,7 +36,7 @@ pub fn run_quietly(args: &ReportArgs) -> Result<PathBuf> {
         .clone()
         .unwrap_or_else(|| args.dir.join(REPORT_FILE));
     let text = render(args)?;
-    crate::run::dir::write_atomic(&out, text.as_bytes())
+    adaptmc::run::dir::write_atomic(&out, text.as_bytes())
         .with_context(|| format!("writing the report to {}", out.display()))?;
     Ok(out)
 }
@@ -54,8 +54,8 @@ pub fn render(args: &ReportArgs) -> Result<String> {
     let (manifest, parts) = open_complete(dir)?;
     let runs = RunsTable::read(&parts)?;
     let map = map_columns(args.map.as_deref(), &runs)?;
-    let summaries = crate::table::summary::read(&dir.join("summary.parquet"))?;
-    let comparisons = crate::table::summary::read_comparisons(&dir.join("comparisons.parquet"))?;
+    let summaries = adaptmc::table::summary::read(&dir.join("summary.parquet"))?;
+    let comparisons = adaptmc::table::summary::read_comparisons(&dir.join("comparisons.parquet"))?;
     let gate = read_gate(dir)?;
     let campaign = campaign_of(dir, &manifest)?;
     let campaign_path = dir.join("campaign.toml");

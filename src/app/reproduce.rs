@@ -3,12 +3,12 @@
 use anyhow::Result;
 use serde_json::json;
 
-use super::EXIT_OK;
+use super::Exit;
 use super::margin::{linear_json, search_json};
 use crate::cli::{Reproduce, ReproduceArgs};
-use crate::reproduce::{Table1Settings, table1};
+use adaptmc::reproduce::{Table1Settings, table1};
 
-pub fn run(args: &ReproduceArgs) -> Result<u8> {
+pub fn run(args: &ReproduceArgs) -> Result<Exit> {
     let Reproduce::Table1 { json } = args.what;
     let settings = Table1Settings::default();
     let started = std::time::Instant::now();
@@ -49,7 +49,7 @@ pub fn run(args: &ReproduceArgs) -> Result<u8> {
             "rows": rows,
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
-        return Ok(EXIT_OK);
+        return Ok(Exit::Ok);
     }
     println!("Table 1 of the paper: time-delay margins (ms)\n");
     println!(
@@ -87,7 +87,7 @@ pub fn run(args: &ReproduceArgs) -> Result<u8> {
          rest,\n{} s runs at dt = {} s ({}; undecided runs flown on up to {} s), bisection on a {} \
          ms grid\nup to {} ms then to {} ms. A delay is stable when its run is bounded or holds a \
          limit cycle: it did\nnot diverge, a small perturbation of it did not grow and its \
-         adaptive gain did not drift\n(README: how adaptmc decides a run is unstable). Computed \
+         adaptive gain did not drift\n(docs/verdict.md). Computed \
          in {:.1} s.",
         settings.step_rad,
         sim.duration_s,
@@ -99,5 +99,5 @@ pub fn run(args: &ReproduceArgs) -> Result<u8> {
         search.resolution_s * 1e3,
         started.elapsed().as_secs_f64()
     );
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }

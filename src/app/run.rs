@@ -4,21 +4,22 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 
-use super::EXIT_OK;
-use crate::campaign::{self, Campaign};
+use super::Exit;
+use super::progress::Progress;
 use crate::cli::RunArgs;
-use crate::gate::Rule;
-use crate::metrics::Outcome;
-use crate::run::{self, ProgressMode, RunError, RunOptions, Shard};
-use crate::summary::{ControllerSummary, OUTCOMES, PairComparison};
-use crate::text::count;
+use adaptmc::campaign::{self, Campaign};
+use adaptmc::gate::Rule;
+use adaptmc::metrics::Outcome;
+use adaptmc::run::{self, RunError, RunOptions, Shard};
+use adaptmc::summary::{ControllerSummary, OUTCOMES, PairComparison};
+use adaptmc::text::count;
 
 /// Default root of run directories.
 const RESULTS: &str = "results";
 
-pub fn run(args: &RunArgs) -> Result<u8> {
+pub fn run(args: &RunArgs) -> Result<Exit> {
     let (mut campaign, _) = load(&args.file)?;
-    if let Some(samples) = args.samples {
+    if let Some(samples) = args.fly.samples {
         campaign.samples = samples as usize;
     }
     if let Some(seed) = args.seed {
@@ -50,7 +51,7 @@ pub fn run(args: &RunArgs) -> Result<u8> {
             .file_name()
             .map_or_else(|| "sharded".into(), |n| n.to_string_lossy().into_owned());
     }
-    if !args.quiet {
+    if !args.fly.quiet {
         let controllers = campaign.controllers.len();
         let what = match shard {
             Some(s) if s.scenarios(campaign.samples).is_empty() => format!(
@@ -86,17 +87,15 @@ pub fn run(args: &RunArgs) -> Result<u8> {
     let options = RunOptions {
         out: out.clone(),
         run_id,
-        threads: args.threads.map(|t| t as usize),
-        progress: if args.quiet {
-            ProgressMode::Quiet
-        } else {
-            ProgressMode::Auto
-        },
+        threads: args.fly.threads.get(),
         resume: args.resume,
         shard,
         stop: Some(super::signals::watch()?),
     };
-    let report = match run::run(&campaign, &options) {
+    let progress = Progress::new(args.fly.quiet);
+    let report = run::run(&campaign, &options, &progress);
+    progress.finish();
+    let report = match report {
         Ok(report) => report,
         Err(RunError::Interrupted {
             signal,
@@ -111,7 +110,7 @@ pub fn run(args: &RunArgs) -> Result<u8> {
             if let Some(s) = args.shard {
                 again += &format!(" --shard {}/{}", s.0, s.1);
             }
-            if let Some(n) = args.samples {
+            if let Some(n) = args.fly.samples {
                 again += &format!(" --samples {n}");
             }
             if let Some(seed) = args.seed {
@@ -121,11 +120,11 @@ pub fn run(args: &RunArgs) -> Result<u8> {
                 "interrupted: {kept} of {} kept; resume with {again}",
                 count(total, "run")
             );
-            return Ok(super::signals::exit_code(signal));
+            return Ok(Exit::Interrupted(signal));
         }
         Err(e) => return Err(e.into()),
     };
-    if !args.quiet {
+    if !args.fly.quiet {
         let rate = report.flown as f64 / report.elapsed_s.max(1e-9);
         let already = report.manifest.runs_owned().saturating_sub(report.flown);
         println!(
@@ -153,7 +152,7 @@ pub fn run(args: &RunArgs) -> Result<u8> {
             ),
         }
     }
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }
 
 /// The shard to fly: `--shard`, or a Slurm array task, or a Kubernetes indexed job's
@@ -210,13 +209,13 @@ fn shard_of(args: &RunArgs) -> Result<Option<Shard>> {
 /// warnings.
 pub(super) fn load(path: &Path) -> Result<(Campaign, Vec<Rule>)> {
     let campaign = campaign::load(path)?;
-    let rules = crate::gate::resolve(&campaign.gates, &campaign.source_name, &campaign.source)?;
+    let rules = adaptmc::gate::resolve(&campaign.gates, &campaign.source_name, &campaign.source)?;
     let names: Vec<String> = campaign
         .controllers
         .iter()
         .map(|c| c.name.clone())
         .collect();
-    crate::gate::check_controllers(&rules, &names)
+    adaptmc::gate::check_controllers(&rules, &names)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     for warning in &campaign.warnings {
         eprintln!("warning: {}: {warning}", path.display());
@@ -324,7 +323,7 @@ pub(super) fn print_comparisons(pairs: &[PairComparison]) {
     }
 }
 
-pub fn validate(file: &Path) -> Result<u8> {
+pub fn validate(file: &Path) -> Result<Exit> {
     let (c, rules) = load(file)?;
     c.sampler()
         .map_err(|e| anyhow::anyhow!("{}: campaign.sampler: {e}", file.display()))?;
@@ -345,10 +344,10 @@ pub fn validate(file: &Path) -> Result<u8> {
         c.sim.integrator,
         count(c.dimensions(), "sampled dimension")
     );
-    let isa = crate::sim::kernel::Isa::preferred();
+    let isa = adaptmc::sim::kernel::Isa::preferred();
     println!(
         "  flies in {}",
-        crate::sim::kernel::path(&c.model.plant, isa)
+        adaptmc::sim::kernel::path(&c.model.plant, isa)
     );
     for nc in &c.controllers {
         // A dispersed reset threshold replaces the controller's own in every run.
@@ -378,5 +377,5 @@ pub fn validate(file: &Path) -> Result<u8> {
             rule.name.clone().unwrap_or_else(|| rule.describe())
         );
     }
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }

@@ -9,14 +9,14 @@ use anyhow::{Context, Result, bail};
 use arrow::array::{Array, Float64Array, Int64Array, StringArray};
 use serde_json::{Value, json};
 
-use super::EXIT_OK;
+use super::Exit;
 use super::gate::GATE_FILE;
 use super::run::{print_comparisons, print_summary};
 use crate::cli::ShowArgs;
-use crate::run::open_complete;
-use crate::stats::Worst;
-use crate::summary::{ControllerSummary, METRICS, OUTCOMES, QUANTILES, worst_end};
-use crate::table::read::{column, read_columns};
+use adaptmc::run::open_complete;
+use adaptmc::stats::Worst;
+use adaptmc::summary::{ControllerSummary, METRICS, OUTCOMES, QUANTILES, worst_end};
+use adaptmc::table::read::{column, read_columns};
 
 /// One row of the runs table, as `show` lists it.
 pub(super) struct Row {
@@ -27,7 +27,7 @@ pub(super) struct Row {
     pub value: Option<f64>,
 }
 
-pub fn run(args: &ShowArgs) -> Result<u8> {
+pub fn run(args: &ShowArgs) -> Result<Exit> {
     if !METRICS.contains(&args.worst_by.as_str()) {
         bail!(
             "--worst-by {}: not a metric of the runs table; use one of {}",
@@ -37,8 +37,8 @@ pub fn run(args: &ShowArgs) -> Result<u8> {
     }
     let dir = &args.dir;
     let (manifest, parts) = open_complete(dir)?;
-    let summaries = crate::table::summary::read(&dir.join("summary.parquet"))?;
-    let comparisons = crate::table::summary::read_comparisons(&dir.join("comparisons.parquet"))?;
+    let summaries = adaptmc::table::summary::read(&dir.join("summary.parquet"))?;
+    let comparisons = adaptmc::table::summary::read_comparisons(&dir.join("comparisons.parquet"))?;
     let rows = read_rows(&parts, &args.worst_by)?;
     let gate = read_gate(dir)?;
     let reasons = failure_reasons(&rows);
@@ -89,7 +89,7 @@ pub fn run(args: &ShowArgs) -> Result<u8> {
             })).collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
-        return Ok(EXIT_OK);
+        return Ok(Exit::Ok);
     }
     println!(
         "run {}: campaign {}, run {}, {} scenarios x {} controllers = {} runs\n  started {}, \
@@ -104,7 +104,7 @@ pub fn run(args: &ShowArgs) -> Result<u8> {
         manifest.finished_utc.as_deref().unwrap_or("-"),
         manifest.tool,
         manifest.tool_version,
-        crate::run::short(&manifest.campaign_sha256),
+        adaptmc::run::short(&manifest.campaign_sha256),
     );
     print_summary(&summaries);
     println!();
@@ -147,7 +147,7 @@ pub fn run(args: &ShowArgs) -> Result<u8> {
             replay(r)
         );
     }
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }
 
 /// The rows of the runs table with the metric `by`.

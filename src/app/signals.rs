@@ -20,9 +20,3 @@ pub fn watch() -> Result<Arc<AtomicUsize>> {
     }
     Ok(stop)
 }
-
-/// The exit code of a run stopped by `signal`: 128 + its number (130 for SIGINT, 143 for
-/// SIGTERM), as a shell reports a process the signal ended.
-pub fn exit_code(signal: usize) -> u8 {
-    u8::try_from(128 + signal).unwrap_or(u8::MAX)
-}

@@ -3,16 +3,16 @@
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use super::{EXIT_OK, flight, metrics_json};
+use super::{Exit, flight, metrics_json};
 use crate::cli::SimulateArgs;
-use crate::metrics::{RunMetrics, measure};
-use crate::plot::trace::{Events, figure};
-use crate::table::Trace;
+use adaptmc::metrics::{RunMetrics, measure};
+use adaptmc::plot::trace::{Events, figure};
+use adaptmc::table::Trace;
 
 /// Default run length (s).
 const DURATION_S: f64 = 40.0;
 
-pub fn run(args: &SimulateArgs) -> Result<u8> {
+pub fn run(args: &SimulateArgs) -> Result<Exit> {
     let config = args.sim.config(DURATION_S)?;
     let (flight, controller) = flight(&args.controller, &args.plant, args.delay_ms)?;
     let plant = &flight.model.plant;
@@ -54,13 +54,13 @@ pub fn run(args: &SimulateArgs) -> Result<u8> {
     } else {
         print_table(args, &controller.to_string(), &config, &metrics);
     }
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }
 
 fn print_table(
     args: &SimulateArgs,
     controller: &str,
-    config: &crate::sim::SimConfig,
+    config: &adaptmc::sim::SimConfig,
     m: &RunMetrics,
 ) {
     println!(

@@ -3,18 +3,25 @@
 
 use anyhow::Result;
 
-use super::EXIT_OK;
-use crate::run::{self, RunState};
-use crate::text::count;
+use super::Exit;
+use super::progress::Progress;
+use adaptmc::run::{self, RunState};
+use adaptmc::text::count;
 
-pub fn status(dir: &std::path::Path) -> Result<u8> {
+pub fn status(dir: &std::path::Path) -> Result<Exit> {
     let state = RunState::read(dir)?;
     println!("{}: {}", dir.display(), state.describe(dir));
-    Ok(state.exit_code())
+    Ok(if !state.damage().is_empty() {
+        Exit::Error
+    } else if state.is_complete() {
+        Exit::Ok
+    } else {
+        Exit::Failed
+    })
 }
 
-pub fn merge(dir: &std::path::Path) -> Result<u8> {
-    let (manifest, merged) = run::merge(dir)?;
+pub fn merge(dir: &std::path::Path) -> Result<Exit> {
+    let (manifest, merged) = run::merge(dir, &Progress::new(true))?;
     println!(
         "merged {}: {} in {}; summary.parquet and comparisons.parquet written\n",
         dir.display(),
@@ -22,5 +29,5 @@ pub fn merge(dir: &std::path::Path) -> Result<u8> {
         count(manifest.parts.len(), "part")
     );
     super::run::print_summary(&merged.summaries);
-    Ok(EXIT_OK)
+    Ok(Exit::Ok)
 }

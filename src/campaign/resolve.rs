@@ -438,22 +438,22 @@ fn resolve_controllers(
 
 /// What values a dispersed parameter may take.
 #[derive(Clone, Copy)]
-enum Range_ {
+enum Support {
     Any,
     NonNegative,
     Positive,
 }
 
-fn check(ctx: &Ctx<'_>, key: &str, param: &Param, range: Range_) -> Result<Dist, CampaignError> {
+fn check(ctx: &Ctx<'_>, key: &str, param: &Param, range: Support) -> Result<Dist, CampaignError> {
     let dist = param.get_ref().clone();
     let span = Some(param.span());
     dist.validate()
         .map_err(|e| ctx.err(span.clone(), format!("{key}: {e}")))?;
     let (low, _) = dist.support();
     let bad = match range {
-        Range_::Any => None,
-        Range_::NonNegative if low < 0.0 => Some(">= 0"),
-        Range_::Positive if low <= 0.0 => Some("> 0"),
+        Support::Any => None,
+        Support::NonNegative if low < 0.0 => Some(">= 0"),
+        Support::Positive if low <= 0.0 => Some("> 0"),
         _ => None,
     };
     if let Some(rule) = bad {
@@ -472,7 +472,7 @@ fn check_opt(
     ctx: &Ctx<'_>,
     key: &str,
     param: &Option<Param>,
-    range: Range_,
+    range: Support,
 ) -> Result<Option<Dist>, CampaignError> {
     param
         .as_ref()
@@ -485,7 +485,7 @@ fn check_vec(
     key: &str,
     params: &Option<Vec<Param>>,
     len: usize,
-    range: Range_,
+    range: Support,
     what: &str,
 ) -> Result<Option<Vec<Dist>>, CampaignError> {
     let Some(params) = params else {
@@ -529,7 +529,7 @@ fn resolve_dispersion(
                 ctx,
                 "dispersion.theta_star_scale",
                 &d.theta_star_scale,
-                Range_::Any,
+                Support::Any,
             )?,
             1.0,
         ),
@@ -538,31 +538,43 @@ fn resolve_dispersion(
             "dispersion.theta_star",
             &d.theta_star,
             m * p,
-            Range_::Any,
+            Support::Any,
             "one a component of theta*, column by column",
         )?,
         delay_ms: or(
-            check_opt(ctx, "dispersion.delay_ms", &d.delay_ms, Range_::NonNegative)?,
+            check_opt(
+                ctx,
+                "dispersion.delay_ms",
+                &d.delay_ms,
+                Support::NonNegative,
+            )?,
             0.0,
         ),
         step_rad: or(
-            check_opt(ctx, "dispersion.step_rad", &d.step_rad, Range_::Any)?,
+            check_opt(ctx, "dispersion.step_rad", &d.step_rad, Support::Any)?,
             STEP_RAD,
         ),
         reset_threshold: check_opt(
             ctx,
             "dispersion.reset_threshold",
             &d.reset_threshold,
-            Range_::Positive,
+            Support::Positive,
         )?,
-        x0: check_vec(ctx, "dispersion.x0", &d.x0, n, Range_::Any, "one a state")?,
-        xm0: check_vec(ctx, "dispersion.xm0", &d.xm0, n, Range_::Any, "one a state")?,
+        x0: check_vec(ctx, "dispersion.x0", &d.x0, n, Support::Any, "one a state")?,
+        xm0: check_vec(
+            ctx,
+            "dispersion.xm0",
+            &d.xm0,
+            n,
+            Support::Any,
+            "one a state",
+        )?,
         uncertainty_onset_s: or(
             check_opt(
                 ctx,
                 "dispersion.uncertainty_onset_s",
                 &d.uncertainty_onset_s,
-                Range_::NonNegative,
+                Support::NonNegative,
             )?,
             0.0,
         ),
@@ -570,7 +582,7 @@ fn resolve_dispersion(
             ctx,
             "dispersion.change_at_s",
             &d.change_at_s,
-            Range_::NonNegative,
+            Support::NonNegative,
         )?,
         change_scale: match (&d.change_scale, &d.change_at_s) {
             (Some(p), None) => {
@@ -580,7 +592,12 @@ fn resolve_dispersion(
                 ));
             }
             _ => or(
-                check_opt(ctx, "dispersion.change_scale", &d.change_scale, Range_::Any)?,
+                check_opt(
+                    ctx,
+                    "dispersion.change_scale",
+                    &d.change_scale,
+                    Support::Any,
+                )?,
                 1.0,
             ),
         },
@@ -588,20 +605,20 @@ fn resolve_dispersion(
             ctx,
             "actuator.position_limit_rad",
             &raw.actuator.position_limit_rad,
-            Range_::Positive,
+            Support::Positive,
         )?,
         rate_limit_rad_s: check_opt(
             ctx,
             "actuator.rate_limit_rad_s",
             &raw.actuator.rate_limit_rad_s,
-            Range_::Positive,
+            Support::Positive,
         )?,
         noise_std: check_vec(
             ctx,
             "noise.std",
             &noise,
             n,
-            Range_::NonNegative,
+            Support::NonNegative,
             "one a state",
         )?,
     })
@@ -627,16 +644,16 @@ fn resolve_command(
             ),
         )
     })?;
-    let all: [(&'static str, &Option<Param>, Range_); 9] = [
-        ("width_s", &c.width_s, Range_::Positive),
-        ("period_s", &c.period_s, Range_::Positive),
-        ("frequency_hz", &c.frequency_hz, Range_::NonNegative),
-        ("f0_hz", &c.f0_hz, Range_::NonNegative),
-        ("f1_hz", &c.f1_hz, Range_::NonNegative),
-        ("sweep_s", &c.sweep_s, Range_::Positive),
-        ("hold_min_s", &c.hold_min_s, Range_::Positive),
-        ("hold_max_s", &c.hold_max_s, Range_::Positive),
-        ("start_s", &c.start_s, Range_::NonNegative),
+    let all: [(&'static str, &Option<Param>, Support); 9] = [
+        ("width_s", &c.width_s, Support::Positive),
+        ("period_s", &c.period_s, Support::Positive),
+        ("frequency_hz", &c.frequency_hz, Support::NonNegative),
+        ("f0_hz", &c.f0_hz, Support::NonNegative),
+        ("f1_hz", &c.f1_hz, Support::NonNegative),
+        ("sweep_s", &c.sweep_s, Support::Positive),
+        ("hold_min_s", &c.hold_min_s, Support::Positive),
+        ("hold_max_s", &c.hold_max_s, Support::Positive),
+        ("start_s", &c.start_s, Support::NonNegative),
     ];
     let own = kind.parameters(duration_s);
     let mut shape = Vec::new();
@@ -663,7 +680,7 @@ fn resolve_command(
     }
     Ok(CommandPlan {
         kind,
-        start_s: check_opt(ctx, "command.start_s", &c.start_s, Range_::NonNegative)?
+        start_s: check_opt(ctx, "command.start_s", &c.start_s, Support::NonNegative)?
             .unwrap_or_else(|| fixed(0.0)),
         shape,
     })

@@ -740,16 +740,29 @@ pub fn check_controllers(rules: &[Rule], controllers: &[String]) -> Result<(), G
     Ok(())
 }
 
-/// Exit code of a set of verdicts: 2 when one is an ERROR, else 1 when one fails or is
-/// inconclusive, else 0 (every one passes or is skipped).
-pub fn exit_code(verdicts: &[Verdict]) -> u8 {
+/// What a set of verdicts says as a whole.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Overall {
+    /// Every verdict passes or is skipped.
+    Passed,
+    /// One fails or is inconclusive, and none is an error.
+    Failed,
+    /// One is an error.
+    Error,
+}
+
+/// The overall verdict of a set of verdicts: an error above a failure above a pass.
+pub fn overall(verdicts: &[Verdict]) -> Overall {
     if verdicts.iter().any(|v| v.status == Status::Error) {
-        return 2;
-    }
-    let bad = verdicts
+        Overall::Error
+    } else if verdicts
         .iter()
-        .any(|v| matches!(v.status, Status::Fail | Status::Inconclusive));
-    u8::from(bad)
+        .any(|v| matches!(v.status, Status::Fail | Status::Inconclusive))
+    {
+        Overall::Failed
+    } else {
+        Overall::Passed
+    }
 }
 
 #[cfg(test)]
@@ -971,17 +984,18 @@ mod tests {
         other.controller = vec!["d".into(); 3];
         let v = verdict(regression_rule(), &t, Some(&other));
         assert_eq!(v.status, Status::Skip);
-        assert_eq!(exit_code(&[v]), 0);
+        assert_eq!(overall(&[v]), Overall::Passed);
     }
 
     #[test]
-    fn exit_codes_put_errors_above_failures() {
+    fn overall_puts_errors_above_failures() {
         let t = table(&[true; 3], &[None; 3], "");
         let fail = verdict(rate(Limit::Max(0.1), None), &t, None);
         let pass = verdict(rate(Limit::Max(1.0), None), &t, None);
-        assert_eq!(exit_code(std::slice::from_ref(&pass)), 0);
-        assert_eq!(exit_code(&[pass.clone(), fail.clone()]), 1);
-        assert_eq!(exit_code(&[fail, Verdict::error("x", "broken".into())]), 2);
+        assert_eq!(overall(std::slice::from_ref(&pass)), Overall::Passed);
+        assert_eq!(overall(&[pass.clone(), fail.clone()]), Overall::Failed);
+        let error = Verdict::error("x", "broken".into());
+        assert_eq!(overall(&[fail, error]), Overall::Error);
     }
 
     #[test]

@@ -50,8 +50,26 @@ pub enum LawError {
         rule: &'static str,
         value: f64,
     },
+    /// A parameter wrong for a reason of its own: `name` as campaign files spell it, then the
+    /// message.
+    #[error("{name} {message}")]
+    Param { name: &'static str, message: String },
     #[error("{0}")]
     Invalid(String),
+}
+
+impl LawError {
+    /// The text with the parameter it is about named by `name_of` (a command line names its
+    /// flag).
+    pub fn naming(&self, name_of: impl Fn(&str) -> String) -> String {
+        match self {
+            LawError::Parameter { name, rule, value } => {
+                format!("{} must be {rule}, got {value}", name_of(name))
+            }
+            LawError::Param { name, message } => format!("{} {message}", name_of(name)),
+            LawError::Invalid(text) => text.clone(),
+        }
+    }
 }
 
 /// Every law adaptmc knows, in the order `--help` lists them: the one list a new law joins.

@@ -131,12 +131,14 @@ impl ControllerSpec {
         };
         for (param, laws) in &known {
             if self.params.contains_key(param.name) && !laws.contains(&def.name()) {
-                return Err(LawError::Invalid(format!(
-                    "{} applies to the {} law, but this controller's law is {}",
-                    param.name,
-                    laws.join(" or "),
-                    def.name()
-                )));
+                return Err(LawError::Param {
+                    name: param.name,
+                    message: format!(
+                        "applies to the {} law, but this controller's law is {}",
+                        laws.join(" or "),
+                        def.name()
+                    ),
+                });
             }
         }
         let same = def.name() == base.name();
@@ -145,13 +147,15 @@ impl ControllerSpec {
             .iter()
             .map(|p| match self.params.get(p.name) {
                 Some(ParamValue::Number(v)) => Ok(*v),
-                Some(ParamValue::Other) => Err(LawError::Invalid(format!(
-                    "{} must be a number, like {} = 0.5 ({} of the {} law)",
-                    p.name,
-                    p.name,
-                    p.help.to_lowercase(),
-                    def.name(),
-                ))),
+                Some(ParamValue::Other) => Err(LawError::Param {
+                    name: p.name,
+                    message: format!(
+                        "must be a number, like {} = 0.5 ({} of the {} law)",
+                        p.name,
+                        p.help.to_lowercase(),
+                        def.name(),
+                    ),
+                }),
                 None if same => Ok(base.param(p.name).expect("the same law")),
                 None => p.default.ok_or_else(|| needs(def.name(), p.name)),
             })
@@ -180,12 +184,15 @@ impl GainSpec {
             }
         };
         let kind = gain.kind();
-        let only = |name: &str, value: Option<f64>, kinds: &str| {
+        let only = |name: &'static str, value: Option<f64>, kinds: &str| {
             if value.is_some() && !kinds.split(' ').any(|k| k == kind) {
-                Err(LawError::Invalid(format!(
-                    "{name} applies to the {} gain, but this controller's gain is {kind}",
-                    kinds.replace(' ', " or ")
-                )))
+                Err(LawError::Param {
+                    name,
+                    message: format!(
+                        "applies to the {} gain, but this controller's gain is {kind}",
+                        kinds.replace(' ', " or ")
+                    ),
+                })
             } else {
                 Ok(())
             }
@@ -214,9 +221,10 @@ impl GainSpec {
             gain.projection_r0 = self.projection_r0;
         }
         if self.gamma_c.is_some() && self.reset_threshold.is_none() && gain.reset.is_none() {
-            return Err(LawError::Invalid(
-                "gamma_c is the reset gain; give reset_threshold too".into(),
-            ));
+            return Err(LawError::Param {
+                name: "gamma_c",
+                message: "is the reset gain; give reset_threshold too".into(),
+            });
         }
         if let Some(threshold) = self.reset_threshold {
             gain.reset = Some(Reset {

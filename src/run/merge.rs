@@ -10,7 +10,7 @@ use arrow::array::{Array, BooleanArray, Float64Array, Int64Array, RecordBatch, S
 use super::dir::{self, Lock, Op, io_error};
 use super::manifest::{Manifest, STATUS_COMPLETE, STATUS_PARTIAL};
 use super::status::RunState;
-use super::{RunError, utc_now};
+use super::{Events, RunError, utc_now};
 use crate::campaign::Campaign;
 use crate::metrics::Outcome;
 use crate::summary::{
@@ -29,13 +29,13 @@ pub struct Merged {
 
 /// `adaptmc merge DIR`: once every shard (or every part of a whole run) is in and intact,
 /// writes the summary, the comparisons and the run's manifest, complete.
-pub fn merge(dir: &Path) -> Result<(Manifest, Merged), RunError> {
+pub fn merge(dir: &Path, events: &dyn Events) -> Result<(Manifest, Merged), RunError> {
     let _lock = Lock::take(
         &dir.join(".lock"),
         &format!("run directory {}", dir.display()),
     )?;
     let mut manifest = whole_manifest(dir)?;
-    let merged = finish(dir, &mut manifest)?;
+    let merged = finish(dir, &mut manifest, events)?;
     Ok((manifest, merged))
 }
 
@@ -83,8 +83,12 @@ fn whole_manifest(dir: &Path) -> Result<Manifest, RunError> {
 }
 
 /// Merges a whole run whose writer (holding its lock) has flown every part.
-pub(super) fn merge_whole(dir: &Path, manifest: &mut Manifest) -> Result<Merged, RunError> {
-    finish(dir, manifest)
+pub(super) fn merge_whole(
+    dir: &Path,
+    manifest: &mut Manifest,
+    events: &dyn Events,
+) -> Result<Merged, RunError> {
+    finish(dir, manifest, events)
 }
 
 /// Merges a sharded run if every shard is complete and no one has merged it yet. Every shard
@@ -92,7 +96,7 @@ pub(super) fn merge_whole(dir: &Path, manifest: &mut Manifest) -> Result<Merged,
 /// one after another, so the last of them sees every shard complete, even when shards finish
 /// together (with a lock merely tried, two shards finishing at once could each see the other
 /// incomplete, and neither would merge).
-pub(super) fn merge_if_last(dir: &Path) -> Result<Option<Merged>, RunError> {
+pub(super) fn merge_if_last(dir: &Path, events: &dyn Events) -> Result<Option<Merged>, RunError> {
     let _lock = Lock::wait(
         &dir.join(".lock"),
         &format!("run directory {}", dir.display()),
@@ -111,11 +115,11 @@ pub(super) fn merge_if_last(dir: &Path) -> Result<Option<Merged>, RunError> {
         return Ok(None);
     }
     let mut manifest = whole_manifest(dir)?;
-    finish(dir, &mut manifest).map(Some)
+    finish(dir, &mut manifest, events).map(Some)
 }
 
 /// Writes the summary and comparisons of `manifest`'s parts, then the manifest, complete.
-fn finish(dir: &Path, manifest: &mut Manifest) -> Result<Merged, RunError> {
+fn finish(dir: &Path, manifest: &mut Manifest, events: &dyn Events) -> Result<Merged, RunError> {
     let source = dir.join("campaign.toml");
     let text = std::fs::read_to_string(&source).map_err(|e| io_error(Op::Read, &source, &e))?;
     let campaign = Campaign::from_toml(&source.display().to_string(), &text)
@@ -146,7 +150,9 @@ fn finish(dir: &Path, manifest: &mut Manifest) -> Result<Merged, RunError> {
     let json = serde_json::to_string_pretty(&manifest).expect("a manifest serializes");
     dir::write_atomic(&dir.join("manifest.json"), json.as_bytes())?;
     if let Err(e) = dir::point_latest(dir, &manifest.campaign) {
-        eprintln!("warning: the run is complete, but its latest link was not updated: {e}");
+        events.warning(&format!(
+            "the run is complete, but its latest link was not updated: {e}"
+        ));
     }
     Ok(merged)
 }

@@ -10,12 +10,10 @@ pub mod baseline;
 pub mod dir;
 pub mod manifest;
 mod merge;
-mod progress;
 pub mod status;
 
 pub use manifest::{Manifest, Shard};
 pub use merge::{Merged, merge};
-pub use progress::Mode as ProgressMode;
 pub use status::{RunState, open_complete};
 
 use std::ops::Range;
@@ -75,7 +73,6 @@ pub struct RunOptions {
     pub run_id: String,
     /// Worker threads; all cores when `None`.
     pub threads: Option<usize>,
-    pub progress: ProgressMode,
     /// Finish the run in `out` that an interruption stopped.
     pub resume: bool,
     /// Fly only this shard of the scenarios.
@@ -93,7 +90,6 @@ impl RunOptions {
             out,
             run_id,
             threads: None,
-            progress: ProgressMode::Quiet,
             resume: false,
             shard: None,
             stop: None,
@@ -104,6 +100,20 @@ impl RunOptions {
         self.stop.as_ref().map_or(0, |s| s.load(Ordering::Relaxed))
     }
 }
+
+/// What a run tells its caller while it goes: the library prints nothing, the command line
+/// shows these. Every method may be called from any worker thread.
+pub trait Events: Sync {
+    /// `runs` more of the `total` runs this process flies are done.
+    fn flown(&self, _runs: u64, _total: u64) {}
+    /// Something the caller should know that does not stop the run.
+    fn warning(&self, _text: &str) {}
+}
+
+/// Events nobody watches.
+pub struct Silent;
+
+impl Events for Silent {}
 
 /// What a run reports.
 #[derive(Clone, Debug)]
@@ -187,7 +197,7 @@ fn fly_scenarios(
     campaign: &Campaign,
     sampler: &Sampler,
     indices: &[usize],
-    progress: &progress::Progress,
+    progress: &(dyn Fn(u64) + Sync),
     options: &RunOptions,
 ) -> Vec<(Scenario, Option<Vec<RunResult>>)> {
     let isa = Isa::preferred();
@@ -213,7 +223,7 @@ fn fly_scenarios(
                 .collect();
             let metrics = measure_all_on(isa, &flights, &campaign.sim);
             let runs = judge(campaign, &flights, metrics);
-            progress.advance(runs.len() as u64);
+            progress(runs.len() as u64);
             Some(runs)
         })
         .collect();
@@ -267,6 +277,7 @@ impl<'c> Writer<'c> {
         campaign: &'c Campaign,
         options: &RunOptions,
         threads: usize,
+        events: &dyn Events,
     ) -> Result<Self, RunError> {
         let out = options.out.clone();
         let create = |p: &Path| std::fs::create_dir_all(p).map_err(|e| io_error(Op::Create, p, &e));
@@ -331,17 +342,17 @@ impl<'c> Writer<'c> {
             _lock: lock,
         };
         writer.manifest.threads = threads;
-        writer.drop_incomplete()?;
+        writer.drop_incomplete(events)?;
         writer.save()?;
         Ok(writer)
     }
 
     /// Removes the parts that fail verification and the files of this writer's scenarios
     /// that its manifest does not list (temporary files, parts a kill left unrecorded).
-    fn drop_incomplete(&mut self) -> Result<(), RunError> {
+    fn drop_incomplete(&mut self, events: &dyn Events) -> Result<(), RunError> {
         let damaged = self.manifest.verify(&self.out);
         for d in &damaged {
-            eprintln!("warning: dropping {d}; its scenarios fly again");
+            events.warning(&format!("dropping {d}; its scenarios fly again"));
         }
         if !damaged.is_empty() {
             self.manifest.status = STATUS_PARTIAL.into();
@@ -507,7 +518,7 @@ fn check_same_run(m: &Manifest, campaign: &Campaign, out: &Path) -> Result<(), R
 }
 
 /// The first 12 hex digits of a SHA-256, as messages show it.
-pub(crate) fn short(sha: &str) -> &str {
+pub fn short(sha: &str) -> &str {
     &sha[..sha.len().min(12)]
 }
 
@@ -550,7 +561,11 @@ fn check_sibling_shards(out: &Path, campaign: &Campaign, shard: Shard) -> Result
 
 /// Runs `campaign` into `options.out` (or its shard), and merges the run once every part is
 /// in.
-pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunError> {
+pub fn run(
+    campaign: &Campaign,
+    options: &RunOptions,
+    events: &dyn Events,
+) -> Result<RunReport, RunError> {
     let started = std::time::Instant::now();
     let sampler = campaign
         .sampler()
@@ -563,14 +578,14 @@ pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunEr
             let threads = crate::text::count(threads, "thread");
             RunError::Invalid(format!("cannot start {threads}: {e}"))
         })?;
-    let mut writer = Writer::open(campaign, options, threads)?;
+    let mut writer = Writer::open(campaign, options, threads, events)?;
     let controllers = campaign.controllers.len();
     let todo = pieces(
         &writer.manifest.missing(),
         writer.manifest.part_scenarios.max(1),
     );
     let total: usize = todo.iter().map(|r| r.len()).sum::<usize>() * controllers;
-    let progress = progress::Progress::new(options.progress, total as u64);
+    let progress = |runs| events.flown(runs, total as u64);
     let per_batch =
         (SCENARIOS_PER_THREAD * threads).div_ceil(writer.manifest.part_scenarios.max(1));
     let mut flown_runs = 0;
@@ -602,7 +617,6 @@ pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunEr
             }
         }
     }
-    progress.finish();
     let signal = options.stopped();
     if signal != 0 && !writer.manifest.missing().is_empty() {
         return Err(RunError::Interrupted {
@@ -612,12 +626,16 @@ pub fn run(campaign: &Campaign, options: &RunOptions) -> Result<RunReport, RunEr
         });
     }
     let merged = match options.shard {
-        None => Some(merge::merge_whole(&writer.out, &mut writer.manifest)?),
+        None => Some(merge::merge_whole(
+            &writer.out,
+            &mut writer.manifest,
+            events,
+        )?),
         Some(_) => {
             writer.manifest.status = STATUS_COMPLETE.into();
             writer.manifest.finished_utc = Some(utc_now());
             writer.save()?;
-            merge::merge_if_last(&writer.out)?
+            merge::merge_if_last(&writer.out, events)?
         }
     };
     Ok(RunReport {

@@ -249,17 +249,6 @@ impl RunState {
         }
         lines.join("\n")
     }
-
-    /// The exit code of `adaptmc status`: 0 complete and intact, 1 incomplete, 2 damaged.
-    pub fn exit_code(&self) -> u8 {
-        if !self.damage().is_empty() {
-            2
-        } else if self.is_complete() {
-            0
-        } else {
-            1
-        }
-    }
 }
 
 /// The flags a resume needs besides the campaign file: `--samples` and `--seed` are kept in

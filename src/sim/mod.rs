@@ -27,8 +27,26 @@ pub enum SimError {
         rule: &'static str,
         value: f64,
     },
+    /// A setting wrong for a reason of its own: `name` as campaign files spell it, then the
+    /// message.
+    #[error("{name} {message}")]
+    Param { name: &'static str, message: String },
     #[error("{0}")]
     Invalid(String),
+}
+
+impl SimError {
+    /// The text with the setting it is about named by `name_of` (a command line names its
+    /// flag).
+    pub fn naming(&self, name_of: impl Fn(&str) -> String) -> String {
+        match self {
+            SimError::Setting { name, rule, value } => {
+                format!("{} must be {rule}, got {value}", name_of(name))
+            }
+            SimError::Param { name, message } => format!("{} {message}", name_of(name)),
+            SimError::Invalid(text) => text.clone(),
+        }
+    }
 }
 
 /// How a run is integrated and when it counts as diverged.
@@ -93,37 +111,48 @@ impl SimConfig {
         positive("dt_s", self.dt_s)?;
         positive("divergence_norm", self.divergence_norm)?;
         if self.max_substeps == 0 {
-            return Err(SimError::Invalid(
-                "max_substeps must be at least 1 (1 never splits a step)".into(),
-            ));
+            return Err(SimError::Param {
+                name: "max_substeps",
+                message: "must be at least 1 (1 never splits a step)".into(),
+            });
         }
         if self.dt_s > self.duration_s {
-            return Err(SimError::Invalid(format!(
-                "dt_s = {} is longer than duration_s = {}; the step must fit in the run",
-                self.dt_s, self.duration_s
-            )));
+            return Err(SimError::Param {
+                name: "dt_s",
+                message: format!(
+                    "= {} s is longer than the run ({} s); the step must fit in the run",
+                    self.dt_s, self.duration_s
+                ),
+            });
         }
         if let Some(longest) = self.extend_until_decided_s
             && !(longest.is_finite() && longest >= self.duration_s)
         {
-            return Err(SimError::Invalid(format!(
-                "extend_until_decided_s = {longest} must be a duration at least duration_s = {} \
-                 (the longest an undecided run may fly)",
-                self.duration_s
-            )));
+            return Err(SimError::Param {
+                name: "extend_until_decided_s",
+                message: format!(
+                    "= {longest} must be a duration at least the run's ({} s): the longest an \
+                     undecided run may fly",
+                    self.duration_s
+                ),
+            });
         }
         let longest = self.extend_until_decided_s.unwrap_or(self.duration_s);
         if longest / self.dt_s > Self::MAX_STEPS {
-            return Err(SimError::Invalid(format!(
-                "{} / dt_s = {:.3e} steps is more than {:.0e}; raise dt_s or shorten the run",
-                if self.extend_until_decided_s.is_some() {
+            return Err(SimError::Param {
+                name: if self.extend_until_decided_s.is_some() {
                     "extend_until_decided_s"
                 } else {
                     "duration_s"
                 },
-                longest / self.dt_s,
-                Self::MAX_STEPS
-            )));
+                message: format!(
+                    "= {longest} s is {:.3e} steps of {} s, more than {:.0e}; lengthen the step \
+                     or shorten the run",
+                    longest / self.dt_s,
+                    self.dt_s,
+                    Self::MAX_STEPS
+                ),
+            });
         }
         Ok(())
     }
@@ -238,10 +267,10 @@ impl Flight {
         if let Some(noise) = &self.noise
             && (noise.std.len() != n || noise.std.iter().any(|v| !(v.is_finite() && *v >= 0.0)))
         {
-            return Err(SimError::Invalid(format!(
-                "sensor noise needs {n} standard deviations >= 0, got {:?}",
-                noise.std
-            )));
+            return Err(SimError::Param {
+                name: "sensor noise",
+                message: format!("needs {n} standard deviations >= 0, got {:?}", noise.std),
+            });
         }
         Ok(())
     }

@@ -71,11 +71,14 @@ pub(super) fn validate(
     for &(what, gamma) in starts {
         let norm = gamma * root_m;
         if norm > r0 {
-            return Err(LawError::Invalid(format!(
-                "projection_r0 = {r0} is below the Frobenius norm of {what} = {gamma} I, which \
-                 is {gamma} * sqrt({m}) = {norm:.6} on {m} basis functions; projection (eq. 38) \
-                 bounds ||Γ||_F by R0: raise it to at least {norm:.6} or lower {what}"
-            )));
+            return Err(LawError::Param {
+                name: "projection_r0",
+                message: format!(
+                    "= {r0} is below the Frobenius norm of {what} = {gamma} I, which is {gamma} \
+                     * sqrt({m}) = {norm:.6} on {m} basis functions; projection (eq. 38) bounds \
+                     ||Γ||_F by R0: raise it to at least {norm:.6} or lower {what}"
+                ),
+            });
         }
     }
     Ok(())

@@ -17,7 +17,7 @@ use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
 /// W lanes of f64, aligned to 32 bytes. The block's state lives on the stack between stages;
 /// aligned to 8, as `[f64; W]` is, most 8-lane (64-byte) loads and stores of it straddle two
 /// cache lines. Aligned to 32, the AVX-512 kernel does 20 to 30 % more run-steps a second
-/// (README: Speed; aligned to 64 it measured the same), and 4 lanes are 32 bytes anyway.
+/// (aligned to 64 it measured the same), and 4 lanes are 32 bytes anyway.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(32))]
 pub struct Lanes<const W: usize>(pub [f64; W]);
