@@ -4,7 +4,7 @@
 # of 10 s, on one thread. Valgrind has no AVX-512, so the kernel runs its AVX2 form (4 lanes).
 # Wall times on this shared VM drift from minute to minute; these counts do not, so they
 # compare two builds of the kernel exactly (the kernel is bound by its loads and stores of
-# the block's state, README: Speed).
+# the block's state, docs/performance.md).
 #
 #     bench/kernel-cachegrind.sh target/release/adaptmc [another/adaptmc ...]
 #

@@ -3,7 +3,7 @@
 # tenfold, twice, up to 100k scenarios x 6 controllers (600k runs). Rows stream to Parquet a part
 # at a time and `merge` reads the parts a column at a time, so the peak grows only by what the
 # summary keeps for exact quantiles (a few numbers a run). Prints one line per size and command,
-# and fails when a peak passes the limit (default 200 MB, or MEMORY_LIMIT_MB). The README
+# and fails when a peak passes the limit (default 200 MB, or MEMORY_LIMIT_MB). docs/performance.md
 # quotes its output.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -19,7 +19,7 @@ The loop is the one src/sim/kernel/ integrates (rhs.rs, step.rs, block.rs), with
   control    u     = -Kx x + kr r - Theta^T x, computed at t_k, then delayed and held over the step
   law        Thetadot = -Gamma x g,  g = B^T P e - nu W Theta^T x,  W = B^T P Am^-1 B
   gain       Gammadot = beta Gamma - eta (Gamma x)(Gamma x)^T
-and the delay line of src/sim/delay.rs: the control pushed each step, read td/dt samples back
+and the delay line of src/sim/kernel/delays.rs: the control pushed each step, read td/dt samples back
 with linear interpolation for the fraction, 0 before anything was commanded. A run stops once
 |x| > 10, as adaptmc's do (none does at these delays).
 """
@@ -186,7 +186,7 @@ def fly_all(whole, frac, steps, dt, ise, max_e, flown):
 
 
 def split(delay_ms, dt):
-    """Whole samples and fraction of td / dt, snapped within 1e-9 of a multiple (sim/delay.rs)."""
+    """Whole samples and fraction of td / dt, snapped within 1e-9 of a multiple (sim/kernel/delays.rs)."""
     samples = np.asarray(delay_ms, dtype=np.float64) / 1e3 / dt
     nearest = np.round(samples)
     samples = np.where(np.abs(samples - nearest) < 1e-9, nearest, samples)

@@ -10,7 +10,7 @@
 # rounds are interleaved, every campaign and binary once a round, the binaries' order swapped
 # every other round, so that the shared VM's drift hits every side alike. Besides,
 # campaigns/bench.toml (the paper's plant, 512 scenarios, 40 s) is timed in every round: the
-# README's end-to-end speed, which a rewrite must keep within 5 % of main's.
+# end-to-end speed of docs/performance.md.
 #
 #     bench/plant-speed.sh [--peer PEER_BINARY] [ADAPTMC_BINARY] [ROUNDS]
 #                                                 (defaults: target/release/adaptmc, 3)

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Times `adaptmc run` on a campaign at growing sample counts and prints a Markdown table:
 # wall time, runs per second and seconds per 1,000 scenarios, which stay level when time grows
-# linearly in samples. The README's scaling table comes from:
+# linearly in samples. docs/performance.md quotes:
 #
 #     bench/scaling.sh campaigns/bench.toml 1000 10000 100000
 #

@@ -28,7 +28,7 @@ for round in $(seq "$rounds"); do
     start=$(date +%s.%N)
     "$bin" run "$here/../campaigns/bench.toml" --out "$work/run" --quiet >/dev/null
     end=$(date +%s.%N)
-    echo "{\"wall_s\": $(echo "$end - $start" | bc)}" >"$work/run.$round.json"
+    echo "{\"wall_s\": $(awk "BEGIN { print $end - $start }")}" >"$work/run.$round.json"
     echo "round $round of $rounds done" >&2
 done
 python3 - "$work" "$rounds" <<'EOF'

@@ -1,5 +1,6 @@
-//! Speed of the scalar reference simulator: one 40 s closed loop of the paper's aircraft at
-//! dt = 1 ms (40,000 RK4 steps) for each preset, and the Table 1 margin search of one law.
+//! Speed of one closed loop flown alone (a block of one lane): a 40 s flight of the paper's
+//! aircraft at dt = 1 ms (40,000 RK4 steps) for each preset, and the Table 1 margin search of
+//! one law.
 
 use adaptmc::law::{PRESETS, preset};
 use adaptmc::margin::{Search, search};

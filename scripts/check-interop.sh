@@ -17,6 +17,13 @@ target/release/adaptmc run campaigns/smoke.toml --samples 40 --out "$root/smoke/
 target/release/adaptmc run campaigns/smoke.toml --samples 40 --seed 7 --out "$root/smoke/b" --quiet
 "$venv/bin/python" scripts/interop.py "$root"
 
+# The README's Python examples print what the README shows, on the run its tour makes.
+mkdir "$root/tour"
+cp -r campaigns "$root/tour/"
+bin=$PWD/target/release/adaptmc
+(cd "$root/tour" && "$bin" run campaigns/smoke.toml --quiet)
+"$venv/bin/python" scripts/readme-python.py README.md "$root/tour"
+
 # A run stopped by SIGINT, then by SIGKILL, is readable by DuckDB and Polars as it stands, and
 # --resume completes it.
 partial="$root/partial"

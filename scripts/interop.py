@@ -1,8 +1,9 @@
 """Queries adaptmc's Parquet output with Polars, DuckDB and pandas, as analysts do.
 
 Usage: interop.py ROOT, where ROOT holds two runs of the smoke campaign, ROOT/smoke/a and
-ROOT/smoke/b (different seeds). Every query README.md shows analysts ("Querying the results")
-runs here as written there, on these runs, and so do a few more. Every check compares a
+ROOT/smoke/b (different seeds). The queries docs/runs-table.md shows analysts run here as
+written there, on these runs, and so do a few more (scripts/readme-python.py runs the
+README's own). Every check compares a
 DataFrame tool's answer with what adaptmc wrote itself (summary.parquet, comparisons.parquet)
 or with another tool's answer; it exits non-zero on a mismatch.
 """
@@ -45,7 +46,7 @@ for run in (a, b):
         f"comparisons.parquet of {run.name} names its campaign, run and campaign file",
     )
 
-# README, Polars: failure rate and the 90th percentile of the pitch rate per controller.
+# docs/runs-table.md, Polars: failure rate and the 90th percentile of the pitch rate per controller.
 runs = pl.read_parquet(a / "runs" / "*.parquet")
 check(runs.height == samples * len(controllers), f"polars reads {runs.height} rows")
 readme = runs.group_by("controller").agg(
@@ -64,9 +65,9 @@ check(
     "polars failure rates equal summary.parquet's",
 )
 check(readme["failure_rate"].is_sorted(), "the answer is sorted by failure rate")
-# The README's query takes Polars' default quantile, the nearest order statistic; the summary's
+# The docs' query takes Polars' default quantile, the nearest order statistic; the summary's
 # interpolates between the two nearest (numpy's default). The same query with linear
-# interpolation gives the summary's number, and the README's is one of the two it lies between.
+# interpolation gives the summary's number, and the docs' is one of the two it lies between.
 linear = runs.group_by("controller").agg(
     pl.col("max_abs_q").quantile(0.9, interpolation="linear").alias("linear")
 )
@@ -79,7 +80,7 @@ for controller, nearest in zip(joined["controller"], joined["max_abs_q_p90"]):
     values = runs.filter(pl.col("controller") == controller)["max_abs_q"].drop_nulls().sort()
     h = 0.9 * (len(values) - 1)
     below, above = values[int(h)], values[min(int(h) + 1, len(values) - 1)]
-    check(nearest in (below, above), f"{controller}: the README's p90 is an order statistic")
+    check(nearest in (below, above), f"{controller}: the docs' p90 is an order statistic")
 
 # Polars: a join of two controllers on the scenario (common random numbers), and the
 # scenarios where they disagree, against comparisons.parquet's counts.
@@ -114,7 +115,7 @@ check(both["seed"].n_unique() == 2, "the glob spans both runs (two seeds)")
 con = duckdb.connect()
 glob_a = str(a / "runs" / "*.parquet")
 
-# README, DuckDB: the scenarios where OCM and OCM with covariance disagree, the first five by
+# docs/runs-table.md, DuckDB: the scenarios where OCM and OCM with covariance disagree, the first five by
 # delay, and how many there are.
 disagree = f"""SELECT a.scenario, a.delay_ms, a.failed AS ocm_failed, b.failed AS ocm_cov_failed
 FROM read_parquet('{glob_a}') a
@@ -133,7 +134,7 @@ check(first == expected, "duckdb's first disagreements by delay are polars'")
 (count,) = con.execute(f"SELECT count(*) FROM ({disagree})").fetchone()
 check(count == only_ocm + only_cov, f"duckdb counts the {count} disagreements comparisons has")
 
-# README, DuckDB: why Theorem 1's bound is null. Every smoke run flies a delay, and beta > 0
+# docs/runs-table.md, DuckDB: why Theorem 1's bound is null. Every smoke run flies a delay, and beta > 0
 # comes first in the list of broken conditions for ocm-cov-beta0.5.
 notes = con.execute(
     f"""SELECT controller, rho_bound_note, count(*) AS runs
@@ -143,7 +144,7 @@ WHERE controller LIKE 'ocm-cov%' GROUP BY ALL ORDER BY ALL;"""
 print(notes)
 check(
     notes == [("ocm-cov", "input delay", samples), ("ocm-cov-beta0.5", "beta > 0", samples)],
-    "duckdb gives the README's reasons for a null rho_bound",
+    "duckdb gives the docs' reasons for a null rho_bound",
 )
 (bounded,) = con.execute(
     f"""SELECT count(*) FROM read_parquet('{glob_a}')
@@ -151,7 +152,7 @@ check(
 ).fetchone()
 check(bounded == 0, "rho_bound is null exactly where rho_bound_note says why")
 
-# README, DuckDB: a glob over every run, against each run's summary.parquet.
+# docs/runs-table.md, DuckDB: a glob over every run, against each run's summary.parquet.
 glob_all = str(root / "**" / "runs" / "*.parquet")
 by_run = con.execute(
     f"""SELECT run_id, controller, avg(failed::INT) AS failure_rate
@@ -192,7 +193,7 @@ toml = con.execute(
 ).fetchone()[0]
 check(toml == (a / "campaign.toml").read_text(), "the campaign file is in the Parquet metadata")
 
-# README, pandas (pyarrow engine): the same table, units in the field metadata.
+# docs/runs-table.md, pandas (pyarrow engine): the same table, units in the field metadata.
 frame = pd.read_parquet(a / "runs")
 check(len(frame) == samples * len(controllers), "pandas reads every row")
 pandas_rates = frame.groupby("controller")["failed"].mean().sort_index()

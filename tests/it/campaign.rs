@@ -392,7 +392,7 @@ fn campaign_errors_name_the_file_line_key_and_fix() {
         ),
         (
             "[sim]\ndt_s = 2.0\nduration_s = 1.0\n",
-            "longer than duration_s",
+            "dt_s = 2 s is longer than the run (1 s)",
         ),
         (
             "[sim]\nduration_s = 40.0\nextend_until_decided_s = 20.0\n",

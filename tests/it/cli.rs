@@ -160,7 +160,7 @@ fn bad_flags_exit_with_2_and_say_why() {
     rejects(&with(&["--dt-s", "-0.001"]), "--dt-s");
     rejects(
         &with(&["--dt-s", "2", "--duration-s", "1"]),
-        "longer than --duration-s",
+        "--dt-s = 2 s is longer than the run (1 s)",
     );
     rejects(&with(&["--step-rad", "NaN"]), "not finite");
     rejects(&with(&["--gamma", "inf"]), "not finite");
