@@ -84,142 +84,140 @@ impl Outcome {
 /// their amplitude exceeds this fraction of the reference model's peak ‖xm‖.
 const GROWTH_FLOOR: f64 = 1e-6;
 
-/// The metrics of one run.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RunMetrics {
-    /// ∫ (θm - θ)² dt over the tracked state (rad² s).
-    pub ise_theta: f64,
-    /// sqrt(∫ eᵀ e dt).
-    pub l2_e: f64,
-    /// max over time and components of |e_i|.
-    pub max_abs_e: f64,
-    /// max |θm - θ| of the tracked state (rad).
-    pub max_abs_theta_error_rad: f64,
-    /// max |q| of the rate state (rad/s).
-    pub max_abs_q: f64,
-    /// max |u| over time and inputs, after the actuator (rad).
-    pub max_abs_u: f64,
-    /// max |u_k - u_(k-1)| / dt (rad/s).
-    pub max_abs_du_rad_s: f64,
-    /// Ultimate-bound estimate: max ‖e‖ over the last fifth of the run.
-    pub ultimate_bound_e: f64,
-    /// Theorem 1's ultimate bound ρ (eq. 13) with the run's smallest λmin(Γ); NaN where the
-    /// theorem does not cover the run, with the reason in `rho_bound_note`.
-    pub rho_bound: f64,
-    pub rho_bound_note: Option<&'static str>,
-    /// Fraction of the energy of q above the reference model's bandwidth.
-    pub hf_index_q: f64,
-    /// Fraction of the energy of u above the reference model's bandwidth.
-    pub hf_index_u: f64,
-    /// Θ at the end (m × p, column-major).
-    pub theta_final: Vec<f64>,
-    /// Frobenius norm of Θ - Θ* at the end (Θ* in effect then).
-    pub theta_error_norm_final: f64,
-    /// The gain the law used at the end (Γ, or Γ / (1 + Φᵀ R Φ) with normalization), m × m.
-    pub gamma_final: Vec<f64>,
-    /// Frobenius norm of `gamma_final`.
-    pub gamma_norm_final: f64,
-    /// Oscillation amplitude of e in the last fifth over that of the fifth before (NaN when the
-    /// run stopped early or did not oscillate measurably); descriptive, not the verdict.
-    pub oscillation_growth: f64,
-    /// The verdict's growth rate of a small perturbation over its evaluation window (1/s; NaN
-    /// when the run stopped early or the window was too short).
-    pub growth_rate_per_s: f64,
-    /// The growth rate's standard error (1/s): rates within a few of it are not resolved.
-    pub growth_rate_se_per_s: f64,
-    /// Length of the verdict's evaluation window (s).
-    pub verdict_window_s: f64,
-    /// Why the verdict is `undecided` (see [`verdict::Unsettled`]); `None` otherwise.
-    pub undecided_reason: Option<&'static str>,
-    /// Growth of ‖Γ‖ (before normalization) and of ‖Θ‖ over the evaluation window: (ln of the
-    /// end's norm - ln of the window start's) / window (1/s; NaN when the run stopped early or
-    /// a norm is 0). β > 0 makes ‖Γ‖ grow at up to β.
-    pub gamma_growth_per_s: f64,
-    pub theta_growth_per_s: f64,
-    /// Share of the evaluation window's samples with an input at its position limit
-    /// (NaN when the run stopped early).
-    pub saturated_share: f64,
-    /// With `[sim] extend_until_decided_s`, why the run flew past the campaign's duration: the
-    /// undecided reason of its last shorter flight; `None` when it did not.
-    pub extended_because: Option<&'static str>,
-    /// A limit cycle's amplitude in the tracked state (rad) and frequency (Hz); NaN otherwise.
-    pub limit_cycle_amplitude_rad: f64,
-    pub limit_cycle_frequency_hz: f64,
-    /// Largest estimated |λ| of the loop's fast modes (1/s), most sub-steps a step needed, and
-    /// with `integrator_limit` the step that would have been stable (s; NaN otherwise).
-    pub stiffness_max_per_s: f64,
-    pub substeps_max: u32,
-    pub dt_needed_s: f64,
-    pub outcome: Outcome,
-    pub t_end_s: f64,
-    /// Gain resets (eq. 40) that fired.
-    pub resets: u32,
+/// How the runs table stores a scalar metric.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stored {
+    /// A Float64 column, never null.
+    Number,
+    /// A Float64 column, null where the value is not finite (NaN: the metric does not apply to
+    /// the run).
+    NumberOrNull,
+    /// An Int64 column: a count.
+    Count,
+}
+
+/// A scalar metric as `run_metrics!` declares it: its name (the field's, the column's, and
+/// what campaign files, gates and the summary call it), unit, meaning, how the runs table
+/// stores it, and its value in a run (as [`RunMetrics::get`] gives it).
+#[derive(Clone, Copy, Debug)]
+pub struct Metric {
+    pub name: &'static str,
+    /// Empty for none.
+    pub unit: &'static str,
+    pub doc: &'static str,
+    pub stored: Stored,
+    pub value: fn(&RunMetrics) -> f64,
+}
+
+/// The type of a declared metric, as [`Stored`] says it.
+macro_rules! stored {
+    (f64) => {
+        Stored::Number
+    };
+    (f64 or null) => {
+        Stored::NumberOrNull
+    };
+    (u32) => {
+        Stored::Count
+    };
+}
+
+/// Declares [`RunMetrics`]: its scalar metrics, one a line, then its other fields.
+///
+/// A line `name: type, "unit", "doc";` makes the field `name` (documented by `doc`), its entry
+/// in [`RunMetrics::METRICS`] and so its name in [`RunMetrics::NAMES`], its value by
+/// [`RunMetrics::get`] and its column of the runs table (see `src/table/runs.rs`), in the
+/// order of the lines. `type` is `f64` (a column never null), `f64 or null` (NaN in the struct
+/// where the table has null: the metric does not apply to the run) or `u32` (a count).
+macro_rules! run_metrics {
+    (
+        scalars {
+            $($name:ident: $ty:ident $(or $null:ident)?, $unit:literal, $doc:literal;)*
+        }
+        others {
+            $($(#[$attr:meta])* $field:ident: $field_ty:ty,)*
+        }
+    ) => {
+        /// The metrics of one run: the scalar metrics (one a line in `run_metrics!`'s
+        /// table), then what else a run gives.
+        #[derive(Clone, Debug, PartialEq)]
+        pub struct RunMetrics {
+            $(#[doc = $doc] pub $name: $ty,)*
+            $($(#[$attr])* pub $field: $field_ty,)*
+        }
+
+        impl RunMetrics {
+            /// The scalar metrics, in the order of their columns.
+            pub const METRICS: [Metric; [$(stringify!($name)),*].len()] = [$(Metric {
+                name: stringify!($name),
+                unit: $unit,
+                doc: $doc,
+                stored: stored!($ty $(or $null)?),
+                value: |m| f64::from(m.$name),
+            }),*];
+
+            /// Names of the scalar metrics, as the result tables and campaign files spell them.
+            pub const NAMES: [&'static str; Self::METRICS.len()] = [$(stringify!($name)),*];
+        }
+    };
+}
+
+// The metrics of a run. To add one: a line here, and its computation in `lanes.rs` (the
+// kernel's recorder, which every path flies) and `Recorder` below; docs/adding-a-metric.md.
+run_metrics! {
+    scalars {
+        ise_theta: f64, "rad^2 s", "integral of (theta_m - theta)^2 dt, the tracked state's squared error";
+        l2_e: f64, "state units s^0.5", "sqrt of the integral of e'e dt, e = xm - x";
+        max_abs_e: f64, "state units", "largest |e_i| over time and states";
+        max_abs_theta_error_rad: f64, "rad", "largest |theta_m - theta|";
+        max_abs_q: f64, "rad/s", "largest |q|, the pitch rate (the plant's rate state)";
+        max_abs_u: f64, "rad", "largest |u|, the elevator command after actuator limits";
+        max_abs_du_rad_s: f64, "rad/s", "largest control rate |u_k - u_(k-1)| / dt";
+        ultimate_bound_e: f64 or null, "state units", "ultimate-bound estimate: largest |e| over the last fifth of the run; null when it stopped early";
+        rho_bound: f64 or null, "state units", "Theorem 1's ultimate bound rho (eq. 13) with the run's smallest lambda_min(gamma); null where the theorem does not cover the run";
+        hf_index_q: f64 or null, "", "fraction of the energy of q above the reference model's bandwidth (2nd-order high-pass)";
+        hf_index_u: f64 or null, "", "fraction of the energy of u above the reference model's bandwidth";
+        theta_error_norm_final: f64, "", "Frobenius norm of theta - theta* at the end";
+        gamma_norm_final: f64, "", "Frobenius norm of the adaptive gain the law used at the end";
+        oscillation_growth: f64 or null, "", "oscillation amplitude of e in the last fifth over the fifth before (descriptive: the outcome comes from the verdict); null when not measurable";
+        growth_rate_per_s: f64 or null, "1/s", "the verdict's growth rate of a small perturbation (the twin's distance) over its evaluation window; null when the run stopped early";
+        growth_rate_se_per_s: f64 or null, "1/s", "standard error of growth_rate_per_s: a rate is growth when it exceeds the growth threshold (the reference model's bandwidth / 1200; 0.0010 /s on the paper's aircraft) by 5.2 standard errors, and bounded when 1.44 standard errors above it stay below the threshold or ln 10 over the window; null when the run stopped early";
+        verdict_window_s: f64 or null, "s", "length of the verdict's evaluation window: the span after the last plant change less its first quarter; null when the run stopped early";
+        gamma_growth_per_s: f64 or null, "1/s", "growth of the adaptive gain over the evaluation window: (ln |gamma| at the end - ln |gamma| at the window's start) / window, Frobenius norms before normalization; null when the run stopped early";
+        theta_growth_per_s: f64 or null, "1/s", "growth of the adaptive parameters over the evaluation window, as gamma_growth_per_s of |theta|";
+        saturated_share: f64 or null, "", "share of the evaluation window's samples with an input at its position limit; null when the run stopped early";
+        limit_cycle_amplitude_rad: f64 or null, "rad", "amplitude of a limit cycle in the tracked state's error; null unless the outcome is limit_cycle";
+        limit_cycle_frequency_hz: f64 or null, "Hz", "frequency of a limit cycle; null unless the outcome is limit_cycle";
+        stiffness_max_per_s: f64, "1/s", "largest estimated |eigenvalue| of the loop's fast modes (the adaptive law's stiffness)";
+        substeps_max: u32, "", "most sub-steps one step needed to integrate the law stably (1: never too stiff for dt)";
+        dt_needed_s: f64 or null, "s", "with outcome integrator_limit, the step that would have integrated the law stably; null otherwise";
+        resets: u32, "", "gain resets that fired (eq. 40)";
+        t_end_s: f64, "s", "time the run ended: its duration (longer when it was extended), or when it diverged";
+    }
+    others {
+        /// Why `rho_bound` is NaN: the first condition of Theorem 1 the run breaks; `None`
+        /// when it is given.
+        rho_bound_note: Option<&'static str>,
+        /// Θ at the end (m × p, column-major).
+        theta_final: Vec<f64>,
+        /// The gain the law used at the end (Γ, or Γ / (1 + Φᵀ R Φ) with normalization), m × m.
+        gamma_final: Vec<f64>,
+        /// Why the verdict is `undecided` (see [`verdict::Unsettled`]); `None` otherwise.
+        undecided_reason: Option<&'static str>,
+        /// With `[sim] extend_until_decided_s`, why the run flew past the campaign's duration:
+        /// the undecided reason of its last shorter flight; `None` when it did not.
+        extended_because: Option<&'static str>,
+        outcome: Outcome,
+    }
 }
 
 impl RunMetrics {
-    /// Names of the scalar metrics, as the result tables and campaign files spell them.
-    pub const NAMES: [&'static str; 27] = [
-        "ise_theta",
-        "l2_e",
-        "max_abs_e",
-        "max_abs_theta_error_rad",
-        "max_abs_q",
-        "max_abs_u",
-        "max_abs_du_rad_s",
-        "ultimate_bound_e",
-        "rho_bound",
-        "hf_index_q",
-        "hf_index_u",
-        "theta_error_norm_final",
-        "gamma_norm_final",
-        "oscillation_growth",
-        "growth_rate_per_s",
-        "growth_rate_se_per_s",
-        "verdict_window_s",
-        "gamma_growth_per_s",
-        "theta_growth_per_s",
-        "saturated_share",
-        "limit_cycle_amplitude_rad",
-        "limit_cycle_frequency_hz",
-        "stiffness_max_per_s",
-        "substeps_max",
-        "dt_needed_s",
-        "resets",
-        "t_end_s",
-    ];
-
     /// A scalar metric by name.
     pub fn get(&self, name: &str) -> Option<f64> {
-        Some(match name {
-            "ise_theta" => self.ise_theta,
-            "l2_e" => self.l2_e,
-            "max_abs_e" => self.max_abs_e,
-            "max_abs_theta_error_rad" => self.max_abs_theta_error_rad,
-            "max_abs_q" => self.max_abs_q,
-            "max_abs_u" => self.max_abs_u,
-            "max_abs_du_rad_s" => self.max_abs_du_rad_s,
-            "ultimate_bound_e" => self.ultimate_bound_e,
-            "rho_bound" => self.rho_bound,
-            "hf_index_q" => self.hf_index_q,
-            "hf_index_u" => self.hf_index_u,
-            "theta_error_norm_final" => self.theta_error_norm_final,
-            "gamma_norm_final" => self.gamma_norm_final,
-            "oscillation_growth" => self.oscillation_growth,
-            "growth_rate_per_s" => self.growth_rate_per_s,
-            "growth_rate_se_per_s" => self.growth_rate_se_per_s,
-            "verdict_window_s" => self.verdict_window_s,
-            "gamma_growth_per_s" => self.gamma_growth_per_s,
-            "theta_growth_per_s" => self.theta_growth_per_s,
-            "saturated_share" => self.saturated_share,
-            "limit_cycle_amplitude_rad" => self.limit_cycle_amplitude_rad,
-            "limit_cycle_frequency_hz" => self.limit_cycle_frequency_hz,
-            "stiffness_max_per_s" => self.stiffness_max_per_s,
-            "substeps_max" => f64::from(self.substeps_max),
-            "dt_needed_s" => self.dt_needed_s,
-            "resets" => f64::from(self.resets),
-            "t_end_s" => self.t_end_s,
-            _ => return None,
-        })
+        Self::METRICS
+            .iter()
+            .find(|m| m.name == name)
+            .map(|m| (m.value)(self))
     }
 }
 
@@ -586,6 +584,50 @@ impl Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_metrics_are_listed_once_each() {
+        let names: Vec<&str> = RunMetrics::METRICS.iter().map(|m| m.name).collect();
+        assert_eq!(names, RunMetrics::NAMES);
+        for (i, name) in names.iter().enumerate() {
+            assert!(!names[..i].contains(name), "{name} is declared twice");
+            assert!(!RunMetrics::METRICS[i].doc.is_empty(), "{name} has no doc");
+        }
+    }
+
+    /// `get(name)` is the field `name`: the struct's derived Debug, which names each field as
+    /// the compiler has it, shows the same value.
+    #[test]
+    fn get_gives_each_metric_its_own_field() {
+        use crate::law::preset;
+        use crate::model::Model;
+        use crate::sim::{Command, Integrator};
+        let flight = Flight::new(
+            Model::gtm_pitch(1.2),
+            preset("mrac").unwrap(),
+            0.04,
+            Command::step(0.1),
+        );
+        let config = SimConfig::new(2.0, 0.001, Integrator::Rk4).unwrap();
+        let m = measure(&flight, &config, &mut ());
+        let debug = format!("{m:?}");
+        for name in RunMetrics::NAMES {
+            let (_, after) = debug
+                .split_once(&format!(" {name}: "))
+                .unwrap_or_else(|| panic!("no field {name} in {debug}"));
+            let shown = after.split([',', ' ']).next().unwrap();
+            let field: f64 = shown.parse().unwrap();
+            let got = m.get(name).unwrap();
+            assert!(
+                got.to_bits() == field.to_bits() || (got.is_nan() && field.is_nan()),
+                "get({name}) is {got}, the field {shown}"
+            );
+        }
+        assert_eq!(m.get("max_abs_e"), Some(m.max_abs_e));
+        assert_eq!(m.get("resets"), Some(f64::from(m.resets)));
+        assert_eq!(m.get("theta_final"), None);
+        assert_eq!(m.get("no_such_metric"), None);
+    }
 
     #[test]
     fn high_pass_separates_slow_from_fast_signals() {

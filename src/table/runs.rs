@@ -17,7 +17,7 @@ use parquet::file::properties::{EnabledStatistics, WriterProperties};
 
 use super::TableError;
 use crate::campaign::Scenario;
-use crate::metrics::RunMetrics;
+use crate::metrics::{Metric, RunMetrics, Stored};
 
 /// Everything one row says: the scenario, the controller and the run's metrics.
 pub struct Row<'a> {
@@ -38,6 +38,7 @@ pub struct Row<'a> {
 }
 
 /// How a column gets its value from a row.
+#[derive(Clone, Copy)]
 pub enum Value {
     F64(fn(&Row) -> f64),
     OptF64(fn(&Row) -> Option<f64>),
@@ -46,9 +47,12 @@ pub enum Value {
     OptBool(fn(&Row) -> Option<bool>),
     Str(fn(&Row) -> Option<String>),
     List(fn(&Row) -> Option<Vec<f64>>),
+    /// A scalar metric of the run, stored as it declares.
+    Metric(Metric),
 }
 
 /// A column of the runs table.
+#[derive(Clone, Copy)]
 pub struct Column {
     pub name: &'static str,
     /// Unit, stored in the field metadata under "unit"; empty for none.
@@ -64,9 +68,9 @@ fn finite(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)
 }
 
-/// The columns of the runs table, in order.
+/// The scenario's columns, first in the table.
 #[rustfmt::skip]
-pub const COLUMNS: &[Column] = &[
+const SCENARIO: &[Column] = &[
     Column { name: "campaign", unit: "", doc: "campaign name", value: Value::Str(|r| Some(r.campaign.to_string())) },
     Column { name: "run_id", unit: "", doc: "identifier of the campaign run (its UTC start time)", value: Value::Str(|r| Some(r.run_id.to_string())) },
     Column { name: "seed", unit: "", doc: "campaign seed", value: Value::I64(|r| r.seed as i64) },
@@ -96,43 +100,72 @@ pub const COLUMNS: &[Column] = &[
     Column { name: "command_sweep_s", unit: "s", doc: "chirp sweep duration", value: Value::OptF64(|r| r.scenario.shape("sweep_s")) },
     Column { name: "command_hold_min_s", unit: "s", doc: "shortest pilot hold", value: Value::OptF64(|r| r.scenario.shape("hold_min_s")) },
     Column { name: "command_hold_max_s", unit: "s", doc: "longest pilot hold", value: Value::OptF64(|r| r.scenario.shape("hold_max_s")) },
-    Column { name: "ise_theta", unit: "rad^2 s", doc: "integral of (theta_m - theta)^2 dt, the tracked state's squared error", value: Value::F64(|r| r.metrics.ise_theta) },
-    Column { name: "l2_e", unit: "state units s^0.5", doc: "sqrt of the integral of e'e dt, e = xm - x", value: Value::F64(|r| r.metrics.l2_e) },
-    Column { name: "max_abs_e", unit: "state units", doc: "largest |e_i| over time and states", value: Value::F64(|r| r.metrics.max_abs_e) },
-    Column { name: "max_abs_theta_error_rad", unit: "rad", doc: "largest |theta_m - theta|", value: Value::F64(|r| r.metrics.max_abs_theta_error_rad) },
-    Column { name: "max_abs_q", unit: "rad/s", doc: "largest |q|, the pitch rate (the plant's rate state)", value: Value::F64(|r| r.metrics.max_abs_q) },
-    Column { name: "max_abs_u", unit: "rad", doc: "largest |u|, the elevator command after actuator limits", value: Value::F64(|r| r.metrics.max_abs_u) },
-    Column { name: "max_abs_du_rad_s", unit: "rad/s", doc: "largest control rate |u_k - u_(k-1)| / dt", value: Value::F64(|r| r.metrics.max_abs_du_rad_s) },
-    Column { name: "ultimate_bound_e", unit: "state units", doc: "ultimate-bound estimate: largest |e| over the last fifth of the run; null when it stopped early", value: Value::OptF64(|r| finite(r.metrics.ultimate_bound_e)) },
-    Column { name: "rho_bound", unit: "state units", doc: "Theorem 1's ultimate bound rho (eq. 13) with the run's smallest lambda_min(gamma); null where the theorem does not cover the run", value: Value::OptF64(|r| finite(r.metrics.rho_bound)) },
-    Column { name: "rho_bound_note", unit: "", doc: "why rho_bound is null: the first condition of Theorem 1 the run breaks (not the ocm law, not a covariance gain, gain normalization, beta > 0, eta >= nu lambda_min, input delay, sensor noise, actuator limits, gain reset, the run stopped early); null when rho_bound is given", value: Value::Str(|r| r.metrics.rho_bound_note.map(str::to_string)) },
-    Column { name: "hf_index_q", unit: "", doc: "fraction of the energy of q above the reference model's bandwidth (2nd-order high-pass)", value: Value::OptF64(|r| finite(r.metrics.hf_index_q)) },
-    Column { name: "hf_index_u", unit: "", doc: "fraction of the energy of u above the reference model's bandwidth", value: Value::OptF64(|r| finite(r.metrics.hf_index_u)) },
-    Column { name: "theta_error_norm_final", unit: "", doc: "Frobenius norm of theta - theta* at the end", value: Value::F64(|r| r.metrics.theta_error_norm_final) },
-    Column { name: "delay_margin_ms", unit: "ms", doc: "time-delay margin of this scenario and controller by simulation search; null unless [metrics] delay_margin is set", value: Value::OptF64(|r| r.delay_margin.map(|(m, _)| m)) },
-    Column { name: "delay_margin_censored", unit: "", doc: "no instability up to the search's max_ms: the margin is at least delay_margin_ms", value: Value::OptBool(|r| r.delay_margin.map(|(_, c)| c)) },
-    Column { name: "gamma_norm_final", unit: "", doc: "Frobenius norm of the adaptive gain the law used at the end", value: Value::F64(|r| r.metrics.gamma_norm_final) },
-    Column { name: "theta_final", unit: "", doc: "adaptive parameters theta at the end, column-major", value: Value::List(|r| Some(r.metrics.theta_final.clone())) },
-    Column { name: "oscillation_growth", unit: "", doc: "oscillation amplitude of e in the last fifth over the fifth before (descriptive: the outcome comes from the verdict); null when not measurable", value: Value::OptF64(|r| finite(r.metrics.oscillation_growth)) },
-    Column { name: "growth_rate_per_s", unit: "1/s", doc: "the verdict's growth rate of a small perturbation (the twin's distance) over its evaluation window; null when the run stopped early", value: Value::OptF64(|r| finite(r.metrics.growth_rate_per_s)) },
-    Column { name: "growth_rate_se_per_s", unit: "1/s", doc: "standard error of growth_rate_per_s: a rate is growth when it exceeds the growth threshold (the reference model's bandwidth / 1200; 0.0010 /s on the paper's aircraft) by 5.2 standard errors, and bounded when 1.44 standard errors above it stay below the threshold or ln 10 over the window; null when the run stopped early", value: Value::OptF64(|r| finite(r.metrics.growth_rate_se_per_s)) },
-    Column { name: "verdict_window_s", unit: "s", doc: "length of the verdict's evaluation window: the span after the last plant change less its first quarter; null when the run stopped early", value: Value::OptF64(|r| finite(r.metrics.verdict_window_s)) },
-    Column { name: "undecided_reason", unit: "", doc: "why the outcome is undecided: short_window, slow_growth (growth shown but less than twofold over the window), unresolved_rate (the rate's confidence interval holds both growth and boundedness), saturated (an input at its position limit for more than 5 % of the window, the loop not shown decaying) or gain_drift (the adaptive gain past every earlier value and doubled over the window); null otherwise", value: Value::Str(|r| r.metrics.undecided_reason.map(str::to_string)) },
-    Column { name: "gamma_growth_per_s", unit: "1/s", doc: "growth of the adaptive gain over the evaluation window: (ln |gamma| at the end - ln |gamma| at the window's start) / window, Frobenius norms before normalization; null when the run stopped early", value: Value::OptF64(|r| finite(r.metrics.gamma_growth_per_s)) },
-    Column { name: "theta_growth_per_s", unit: "1/s", doc: "growth of the adaptive parameters over the evaluation window, as gamma_growth_per_s of |theta|", value: Value::OptF64(|r| finite(r.metrics.theta_growth_per_s)) },
-    Column { name: "saturated_share", unit: "", doc: "share of the evaluation window's samples with an input at its position limit; null when the run stopped early", value: Value::OptF64(|r| finite(r.metrics.saturated_share)) },
-    Column { name: "limit_cycle_amplitude_rad", unit: "rad", doc: "amplitude of a limit cycle in the tracked state's error; null unless the outcome is limit_cycle", value: Value::OptF64(|r| finite(r.metrics.limit_cycle_amplitude_rad)) },
-    Column { name: "limit_cycle_frequency_hz", unit: "Hz", doc: "frequency of a limit cycle; null unless the outcome is limit_cycle", value: Value::OptF64(|r| finite(r.metrics.limit_cycle_frequency_hz)) },
-    Column { name: "stiffness_max_per_s", unit: "1/s", doc: "largest estimated |eigenvalue| of the loop's fast modes (the adaptive law's stiffness)", value: Value::F64(|r| r.metrics.stiffness_max_per_s) },
-    Column { name: "substeps_max", unit: "", doc: "most sub-steps one step needed to integrate the law stably (1: never too stiff for dt)", value: Value::I64(|r| i64::from(r.metrics.substeps_max)) },
-    Column { name: "dt_needed_s", unit: "s", doc: "with outcome integrator_limit, the step that would have integrated the law stably; null otherwise", value: Value::OptF64(|r| finite(r.metrics.dt_needed_s)) },
-    Column { name: "resets", unit: "", doc: "gain resets that fired (eq. 40)", value: Value::I64(|r| i64::from(r.metrics.resets)) },
-    Column { name: "outcome", unit: "", doc: "bounded, limit_cycle, growing_oscillation (unstable), undecided, diverged, non_finite or integrator_limit", value: Value::Str(|r| Some(r.metrics.outcome.as_str().to_string())) },
-    Column { name: "failed", unit: "", doc: "whether the run broke a [failure] criterion", value: Value::Bool(|r| r.failure.is_some()) },
-    Column { name: "failure_reason", unit: "", doc: "the first criterion broken (an outcome or a metric name); null when the run passed", value: Value::Str(|r| r.failure.clone()) },
-    Column { name: "t_end_s", unit: "s", doc: "time the run ended: its duration (longer when it was extended), or when it diverged", value: Value::F64(|r| r.metrics.t_end_s) },
-    Column { name: "extended_because", unit: "", doc: "with [sim] extend_until_decided_s, why the run flew past the campaign's duration_s: the undecided_reason of its last shorter flight; null when it did not", value: Value::Str(|r| r.metrics.extended_because.map(str::to_string)) },
 ];
+
+/// The columns among the metrics that are not metrics, each after the metric named.
+#[rustfmt::skip]
+const AMONG_METRICS: &[(&str, Column)] = &[
+    ("rho_bound", Column { name: "rho_bound_note", unit: "", doc: "why rho_bound is null: the first condition of Theorem 1 the run breaks (not the ocm law, not a covariance gain, gain normalization, beta > 0, eta >= nu lambda_min, input delay, sensor noise, actuator limits, gain reset, the run stopped early); null when rho_bound is given", value: Value::Str(|r| r.metrics.rho_bound_note.map(str::to_string)) }),
+    ("theta_error_norm_final", Column { name: "delay_margin_ms", unit: "ms", doc: "time-delay margin of this scenario and controller by simulation search; null unless [metrics] delay_margin is set", value: Value::OptF64(|r| r.delay_margin.map(|(m, _)| m)) }),
+    ("theta_error_norm_final", Column { name: "delay_margin_censored", unit: "", doc: "no instability up to the search's max_ms: the margin is at least delay_margin_ms", value: Value::OptBool(|r| r.delay_margin.map(|(_, c)| c)) }),
+    ("gamma_norm_final", Column { name: "theta_final", unit: "", doc: "adaptive parameters theta at the end, column-major", value: Value::List(|r| Some(r.metrics.theta_final.clone())) }),
+    ("verdict_window_s", Column { name: "undecided_reason", unit: "", doc: "why the outcome is undecided: short_window, slow_growth (growth shown but less than twofold over the window), unresolved_rate (the rate's confidence interval holds both growth and boundedness), saturated (an input at its position limit for more than 5 % of the window, the loop not shown decaying) or gain_drift (the adaptive gain past every earlier value and doubled over the window); null otherwise", value: Value::Str(|r| r.metrics.undecided_reason.map(str::to_string)) }),
+    ("resets", Column { name: "outcome", unit: "", doc: "bounded, limit_cycle, growing_oscillation (unstable), undecided, diverged, non_finite or integrator_limit", value: Value::Str(|r| Some(r.metrics.outcome.as_str().to_string())) }),
+    ("resets", Column { name: "failed", unit: "", doc: "whether the run broke a [failure] criterion", value: Value::Bool(|r| r.failure.is_some()) }),
+    ("resets", Column { name: "failure_reason", unit: "", doc: "the first criterion broken (an outcome or a metric name); null when the run passed", value: Value::Str(|r| r.failure.clone()) }),
+    ("t_end_s", Column { name: "extended_because", unit: "", doc: "with [sim] extend_until_decided_s, why the run flew past the campaign's duration_s: the undecided_reason of its last shorter flight; null when it did not", value: Value::Str(|r| r.metrics.extended_because.map(str::to_string)) }),
+];
+
+/// The columns of the runs table, in order: the scenario's, then a column for each metric of
+/// [`RunMetrics::METRICS`] (declared once, in `src/metrics/mod.rs`, in this order), with the
+/// columns of [`AMONG_METRICS`] after the metric each names.
+pub const COLUMNS: &[Column] = &{
+    const COUNT: usize = SCENARIO.len() + RunMetrics::METRICS.len() + AMONG_METRICS.len();
+    let mut out = [SCENARIO[0]; COUNT];
+    let mut n = 0;
+    while n < SCENARIO.len() {
+        out[n] = SCENARIO[n];
+        n += 1;
+    }
+    let mut i = 0;
+    while i < RunMetrics::METRICS.len() {
+        let m = RunMetrics::METRICS[i];
+        out[n] = Column {
+            name: m.name,
+            unit: m.unit,
+            doc: m.doc,
+            value: Value::Metric(m),
+        };
+        n += 1;
+        let mut j = 0;
+        while j < AMONG_METRICS.len() {
+            if same(AMONG_METRICS[j].0, m.name) {
+                out[n] = AMONG_METRICS[j].1;
+                n += 1;
+            }
+            j += 1;
+        }
+        i += 1;
+    }
+    assert!(n == COUNT, "a column of AMONG_METRICS follows no metric");
+    out
+};
+
+/// `a == b`, in a constant.
+const fn same(a: &str, b: &str) -> bool {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
+}
 
 /// The Arrow schema of the runs table.
 pub fn schema() -> SchemaRef {
@@ -150,6 +183,11 @@ pub fn schema() -> SchemaRef {
                     DataType::List(Arc::new(Field::new("item", DataType::Float64, true))),
                     true,
                 ),
+                Value::Metric(m) => match m.stored {
+                    Stored::Number => (DataType::Float64, false),
+                    Stored::NumberOrNull => (DataType::Float64, true),
+                    Stored::Count => (DataType::Int64, false),
+                },
             };
             let mut field = Field::new(c.name, data_type, nullable);
             if !c.unit.is_empty() {
@@ -170,20 +208,16 @@ pub fn batch(rows: &[Row<'_>]) -> Result<RecordBatch, TableError> {
         .iter()
         .map(|c| -> ArrayRef {
             match c.value {
-                Value::F64(f) => {
-                    let mut b = Float64Builder::with_capacity(rows.len());
-                    rows.iter().for_each(|r| b.append_value(f(r)));
-                    Arc::new(b.finish())
-                }
-                Value::OptF64(f) => {
-                    let mut b = Float64Builder::with_capacity(rows.len());
-                    rows.iter().for_each(|r| b.append_option(f(r)));
-                    Arc::new(b.finish())
-                }
-                Value::I64(f) => {
-                    let mut b = Int64Builder::with_capacity(rows.len());
-                    rows.iter().for_each(|r| b.append_value(f(r)));
-                    Arc::new(b.finish())
+                Value::F64(f) => floats(rows, |r| Some(f(r))),
+                Value::OptF64(f) => floats(rows, f),
+                Value::I64(f) => integers(rows, f),
+                Value::Metric(m) => {
+                    let value = |r: &Row| (m.value)(r.metrics);
+                    match m.stored {
+                        Stored::Number => floats(rows, |r| Some(value(r))),
+                        Stored::NumberOrNull => floats(rows, |r| finite(value(r))),
+                        Stored::Count => integers(rows, |r| value(r) as i64),
+                    }
                 }
                 Value::Bool(f) => {
                     let mut b = BooleanBuilder::with_capacity(rows.len());
@@ -217,6 +251,20 @@ pub fn batch(rows: &[Row<'_>]) -> Result<RecordBatch, TableError> {
         })
         .collect();
     Ok(RecordBatch::try_new(schema(), arrays)?)
+}
+
+/// A Float64 column of `rows`, null where `f` gives `None`.
+fn floats(rows: &[Row<'_>], f: impl Fn(&Row) -> Option<f64>) -> ArrayRef {
+    let mut b = Float64Builder::with_capacity(rows.len());
+    rows.iter().for_each(|r| b.append_option(f(r)));
+    Arc::new(b.finish())
+}
+
+/// An Int64 column of `rows`.
+fn integers(rows: &[Row<'_>], f: impl Fn(&Row) -> i64) -> ArrayRef {
+    let mut b = Int64Builder::with_capacity(rows.len());
+    rows.iter().for_each(|r| b.append_value(f(r)));
+    Arc::new(b.finish())
 }
 
 /// Writer properties shared by adaptmc's tables: zstd, dictionary-encoded strings, statistics.
@@ -296,4 +344,48 @@ pub fn find_row(
         }
     }
     Ok(None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every metric has its column, as declared, in the declaration's order; and no two
+    /// columns share a name.
+    #[test]
+    fn every_metric_has_its_column() {
+        let schema = schema();
+        let mut at = Vec::new();
+        for m in RunMetrics::METRICS {
+            let found: Vec<usize> = (0..COLUMNS.len())
+                .filter(|&i| COLUMNS[i].name == m.name)
+                .collect();
+            let [i] = found[..] else {
+                panic!("{}: {} columns", m.name, found.len());
+            };
+            let c = &COLUMNS[i];
+            assert!(matches!(c.value, Value::Metric(v) if v.name == m.name));
+            assert_eq!((c.unit, c.doc), (m.unit, m.doc), "{}", m.name);
+            let field = schema.field(i);
+            let stored = match (field.data_type(), field.is_nullable()) {
+                (DataType::Float64, false) => Stored::Number,
+                (DataType::Float64, true) => Stored::NumberOrNull,
+                (DataType::Int64, false) => Stored::Count,
+                other => panic!("{}: {other:?}", m.name),
+            };
+            assert_eq!(stored, m.stored, "{}", m.name);
+            at.push(i);
+        }
+        assert!(
+            at.is_sorted(),
+            "metric columns out of the declaration's order"
+        );
+        for (i, c) in COLUMNS.iter().enumerate() {
+            assert!(
+                !COLUMNS[..i].iter().any(|d| d.name == c.name),
+                "two columns {}",
+                c.name
+            );
+        }
+    }
 }
