@@ -90,6 +90,8 @@ pub struct LaneRecorder<'o, const W: usize> {
     ise: Lanes<W>,
     e2: Lanes<W>,
     max_abs_e: Lanes<W>,
+    /// Largest |e_i| in the verdict's evaluation window.
+    max_abs_e_window: Lanes<W>,
     max_abs_theta_error: Lanes<W>,
     max_abs_q: Lanes<W>,
     max_abs_u: Lanes<W>,
@@ -157,6 +159,7 @@ impl<'o, const W: usize> LaneRecorder<'o, W> {
             ise: z,
             e2: z,
             max_abs_e: z,
+            max_abs_e_window: z,
             max_abs_theta_error: z,
             max_abs_q: z,
             max_abs_u: z,
@@ -222,6 +225,7 @@ impl<'o, const W: usize> LaneRecorder<'o, W> {
             r.ise = self.ise.0[i];
             r.e2 = self.e2.0[i];
             r.max_abs_e = self.max_abs_e.0[i];
+            r.max_abs_e_window = self.max_abs_e_window.0[i];
             r.max_abs_theta_error = self.max_abs_theta_error.0[i];
             r.max_abs_q = self.max_abs_q.0[i];
             r.max_abs_u = self.max_abs_u.0[i];
@@ -286,9 +290,11 @@ impl<const W: usize> Watch<W> for LaneRecorder<'_, W> {
         self.last_theta_error2 = theta_error2;
         self.last_e2 = e2;
         self.last_u.copy_from_slice(b.u);
-        for i in 0..b.x.len() {
-            self.max_abs_e = self.max_abs_e.max(error(b, i).abs());
+        let mut abs_e = error(b, 0).abs();
+        for i in 1..b.x.len() {
+            abs_e = abs_e.max(error(b, i).abs());
         }
+        self.max_abs_e = self.max_abs_e.max(abs_e);
         self.max_abs_theta_error = self.max_abs_theta_error.max(theta_error.abs());
         let q = b.x[self.rate];
         self.max_abs_q = self.max_abs_q.max(q.abs());
@@ -302,7 +308,7 @@ impl<const W: usize> Watch<W> for LaneRecorder<'_, W> {
         self.max_xm_norm = self.max_xm_norm.max(xm2.sqrt());
         self.hf_q.push(q);
         self.hf_u.push(b.u[0]);
-        self.observe_verdict(b, error(b, self.tracked), error(b, self.rate));
+        self.observe_verdict(b, error(b, self.tracked), error(b, self.rate), abs_e);
 
         let window = if b.t >= self.windows_from[1] {
             Some(1)
@@ -333,9 +339,16 @@ impl<const W: usize> Watch<W> for LaneRecorder<'_, W> {
 
 impl<const W: usize> LaneRecorder<'_, W> {
     /// The verdict's part of a sample: segment peaks of the twin's growth and the errors kept
-    /// for the limit-cycle test, in the lanes past their window's start.
+    /// for the limit-cycle test, in the lanes past their window's start; and the peak of
+    /// `abs_e`, the sample's largest |e_i|, over the window.
     #[inline(always)]
-    fn observe_verdict(&mut self, b: &Block<'_, W>, tracked: Lanes<W>, rate: Lanes<W>) {
+    fn observe_verdict(
+        &mut self,
+        b: &Block<'_, W>,
+        tracked: Lanes<W>,
+        rate: Lanes<W>,
+        abs_e: Lanes<W>,
+    ) {
         let gamma2 = gamma_norm2(b, self.m);
         self.gamma_peak2 = self.gamma_peak2.max(gamma2);
         let t = Lanes::splat(b.t);
@@ -344,6 +357,8 @@ impl<const W: usize> LaneRecorder<'_, W> {
         if !inside.any() {
             return;
         }
+        let peak = self.max_abs_e_window.max(abs_e);
+        self.max_abs_e_window = Lanes::select(inside, peak, self.max_abs_e_window);
         let segments = super::verdict::SEGMENTS as f64;
         let segment = ((t - p.window_start) / p.window_s * Lanes::splat(segments))
             .floor()

@@ -169,6 +169,7 @@ run_metrics! {
         ise_theta: f64, "rad^2 s", "integral of (theta_m - theta)^2 dt, the tracked state's squared error";
         l2_e: f64, "state units s^0.5", "sqrt of the integral of e'e dt, e = xm - x";
         max_abs_e: f64, "state units", "largest |e_i| over time and states";
+        max_abs_e_window: f64 or null, "state units", "largest |e_i| over time and states in the verdict's evaluation window (verdict_window_s); null when the run stopped early";
         max_abs_theta_error_rad: f64, "rad", "largest |theta_m - theta|";
         max_abs_q: f64, "rad/s", "largest |q|, the pitch rate (the plant's rate state)";
         max_abs_u: f64, "rad", "largest |u|, the elevator command after actuator limits";
@@ -434,6 +435,7 @@ pub(crate) struct Recorder {
     ise: f64,
     e2: f64,
     max_abs_e: f64,
+    max_abs_e_window: f64,
     max_abs_theta_error: f64,
     max_abs_q: f64,
     max_abs_u: f64,
@@ -463,6 +465,7 @@ impl Recorder {
             ise: 0.0,
             e2: 0.0,
             max_abs_e: 0.0,
+            max_abs_e_window: 0.0,
             max_abs_theta_error: 0.0,
             max_abs_q: 0.0,
             max_abs_u: 0.0,
@@ -541,6 +544,11 @@ impl Recorder {
             ise_theta: self.ise,
             l2_e: self.e2.sqrt(),
             max_abs_e: self.max_abs_e,
+            max_abs_e_window: if completed {
+                self.max_abs_e_window
+            } else {
+                f64::NAN
+            },
             max_abs_theta_error_rad: self.max_abs_theta_error,
             max_abs_q: self.max_abs_q,
             max_abs_u: self.max_abs_u,

@@ -6,6 +6,7 @@ use adaptmc::campaign::Campaign;
 use adaptmc::law::{
     Controller, Covariance, EMod, Gain, GainUpdate, Law, Mrac, Ocm, SigmaMod, preset,
 };
+use adaptmc::metrics::verdict::SETTLE_FRACTION;
 use adaptmc::metrics::{RunMetrics, measure, measure_scalar};
 use adaptmc::model::Model;
 use adaptmc::sim::{
@@ -98,6 +99,8 @@ fn every_metric_is_what_the_samples_say() {
     };
     flights.push(noisy);
     let cutoff = model.design.reference_bandwidth_rad_s;
+    // Runs whose peak |e| over the verdict's window is below that of the whole run.
+    let mut narrower = 0;
     for flight in &flights {
         for (path, (m, s)) in ["block", "one lane"].iter().zip(both(flight, &config)) {
             let what = |name: &str| format!("{} {path} {name}", flight.controller);
@@ -117,6 +120,21 @@ fn every_metric_is_what_the_samples_say() {
             close(&what("l2_e"), m.l2_e, e2.sqrt(), 1e-10);
             let max_e = max_of(&|k| e(k).iter().fold(0.0, |a, v| a.max(v.abs())));
             close(&what("max_abs_e"), m.max_abs_e, max_e, 0.0);
+            // The verdict's window: after the last plant change, less its first quarter.
+            let change = flight.last_plant_change_s(20.0);
+            let start = change + SETTLE_FRACTION * (20.0 - change);
+            let max_e_window = s
+                .iter()
+                .filter(|k| k.t >= start)
+                .map(|k| e(k).iter().fold(0.0f64, |a, v| a.max(v.abs())))
+                .fold(0.0, f64::max);
+            close(
+                &what("max_abs_e_window"),
+                m.max_abs_e_window,
+                max_e_window,
+                0.0,
+            );
+            narrower += usize::from(m.max_abs_e_window < m.max_abs_e);
             let max_th = max_of(&|k| (k.xm[1] - k.x[1]).abs());
             close(
                 &what("max_abs_theta_error"),
@@ -156,6 +174,8 @@ fn every_metric_is_what_the_samples_say() {
             assert_eq!(s.len(), 20_001, "{}", what("samples"));
         }
     }
+    // A step's transient is over by the window: its peak is the run's, not the window's.
+    assert!(narrower > 0, "the window's peak is the run's in every run");
 }
 
 /// Θ̇ and Γ̇ of the paper's laws at the state of a sample, from its equations.

@@ -1177,6 +1177,14 @@ fn reference(flight: &Flight, config: &SimConfig) -> Reference {
             adaptation: adaptation(k),
         });
     }
+    let max_abs_e_window = if completed {
+        s.iter()
+            .filter(|k| k.t >= verdict.window_start())
+            .map(|k| e(k).amax())
+            .fold(0.0, f64::max)
+    } else {
+        f64::NAN
+    };
     let end = s.last().expect("a run has samples");
     let findings = completed.then(|| verdict.finish(adaptation(end)));
     let outcome = match (flown.end, findings.map(|f| f.stability)) {
@@ -1207,6 +1215,7 @@ fn reference(flight: &Flight, config: &SimConfig) -> Reference {
         ise_theta: ise,
         l2_e: e2.sqrt(),
         max_abs_e: max_of(&|k| e(k).amax()),
+        max_abs_e_window,
         max_abs_theta_error_rad: max_of(&|k| (k.xm[tracked] - k.x[tracked]).abs()),
         max_abs_q: max_of(&|k| k.x[rate].abs()),
         max_abs_u: max_of(&|k| k.u.amax()),
