@@ -6,6 +6,7 @@ mod custom_law;
 mod gate;
 mod kernel;
 mod laws;
+mod metrics;
 mod nights;
 mod oracle;
 mod pictures;
