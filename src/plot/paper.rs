@@ -201,7 +201,10 @@ pub fn gain_elements(trace: &Trace) -> Vec<(String, &[f64])> {
 
 /// A number to four significant digits, in words' width.
 fn rounded(v: f64) -> String {
-    if v == 0.0 || (1e-3..1e6).contains(&v.abs()) {
+    if v == 0.0 {
+        // log10(0) is -inf: no digits, as the release build (which wraps on overflow) had it.
+        format!("{v:.0}")
+    } else if (1e-3..1e6).contains(&v.abs()) {
         let digits = (3 - v.abs().log10().floor() as i32).clamp(0, 6) as usize;
         format!("{v:.digits$}")
     } else {
