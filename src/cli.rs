@@ -166,13 +166,8 @@ pub struct ReplayArgs {
     /// Controller name of the row.
     #[arg(long)]
     pub controller: String,
-    /// Write the run's time history to FILE: .csv or .parquet.
-    #[arg(long, value_name = "FILE")]
-    pub trace: Option<PathBuf>,
-    /// Draw the run to FILE (.png or .svg): q, θ against θm, u and Γ, with the uncertainty's
-    /// onset and changes, gain resets and the verdict's window marked.
-    #[arg(long, value_name = "FILE", value_parser = plot_file)]
-    pub plot: Option<PathBuf>,
+    #[command(flatten)]
+    pub files: TraceArgs,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -284,11 +279,11 @@ pub struct NightlyArgs {
     /// The night's date, YYYY-MM-DD [default: today, UTC].
     #[arg(long)]
     pub date: Option<String>,
-    #[command(flatten)]
-    pub fly: FlyArgs,
     /// Only this campaign (its name); repeat for several [default: every nightly campaign].
     #[arg(long, value_name = "NAME")]
     pub only: Vec<String>,
+    #[command(flatten)]
+    pub fly: FlyArgs,
 }
 
 /// How campaigns fly, for `run` and `nightly`.
@@ -455,6 +450,13 @@ pub struct SimulateArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub files: TraceArgs,
+}
+
+/// The files of one flight, for `simulate` and `replay`.
+#[derive(Debug, Args)]
+pub struct TraceArgs {
     /// Write the time history (t, x, xm, r, u, Θ, Γ) to FILE: .csv or .parquet.
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,

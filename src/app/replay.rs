@@ -64,7 +64,7 @@ pub fn run(args: &ReplayArgs) -> Result<Exit> {
     let sampler = campaign.sampler()?;
     let scenario = campaign.scenario(&sampler, index);
     let plant = &campaign.model.plant;
-    let mut trace = (args.trace.is_some() || args.plot.is_some())
+    let mut trace = (args.files.trace.is_some() || args.files.plot.is_some())
         .then(|| Trace::new(&plant.state_names, plant.p(), plant.m()));
     let result = fly_one(&campaign, &scenario, c, &mut trace);
     let metrics = &result.metrics;
@@ -78,8 +78,8 @@ pub fn run(args: &ReplayArgs) -> Result<Exit> {
         let events = Events::of(&campaign.flight(&scenario, c), metrics);
         write_trace(
             trace,
-            args.trace.as_deref(),
-            args.plot.as_deref(),
+            args.files.trace.as_deref(),
+            args.files.plot.as_deref(),
             &title,
             &events,
         )?;

@@ -16,7 +16,7 @@ pub fn run(args: &SimulateArgs) -> Result<Exit> {
     let config = args.sim.config(DURATION_S)?;
     let (flight, controller) = flight(&args.controller, &args.plant, args.delay_ms)?;
     let plant = &flight.model.plant;
-    let mut trace = (args.trace.is_some() || args.plot.is_some())
+    let mut trace = (args.files.trace.is_some() || args.files.plot.is_some())
         .then(|| Trace::new(&plant.state_names, plant.p(), plant.m()));
     let metrics = measure(&flight, &config, &mut trace);
     if let Some(trace) = &trace {
@@ -28,8 +28,8 @@ pub fn run(args: &SimulateArgs) -> Result<Exit> {
         );
         write_trace(
             trace,
-            args.trace.as_deref(),
-            args.plot.as_deref(),
+            args.files.trace.as_deref(),
+            args.files.plot.as_deref(),
             &title,
             &Events::of(&flight, &metrics),
         )?;

@@ -154,7 +154,7 @@ impl Rule {
         if ok && value.is_finite() {
             Ok(())
         } else {
-            Err(LawError::Parameter { name, rule, value })
+            Err(LawError::Rule { name, rule, value })
         }
     }
 }

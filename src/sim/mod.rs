@@ -18,36 +18,8 @@ use nalgebra::DMatrix;
 use crate::law::Controller;
 use crate::model::Model;
 
-/// Errors in simulation settings.
-#[derive(Debug, thiserror::Error)]
-pub enum SimError {
-    #[error("{name} must be {rule}, got {value}")]
-    Setting {
-        name: &'static str,
-        rule: &'static str,
-        value: f64,
-    },
-    /// A setting wrong for a reason of its own: `name` as campaign files spell it, then the
-    /// message.
-    #[error("{name} {message}")]
-    Param { name: &'static str, message: String },
-    #[error("{0}")]
-    Invalid(String),
-}
-
-impl SimError {
-    /// The text with the setting it is about named by `name_of` (a command line names its
-    /// flag).
-    pub fn naming(&self, name_of: impl Fn(&str) -> String) -> String {
-        match self {
-            SimError::Setting { name, rule, value } => {
-                format!("{} must be {rule}, got {value}", name_of(name))
-            }
-            SimError::Param { name, message } => format!("{} {message}", name_of(name)),
-            SimError::Invalid(text) => text.clone(),
-        }
-    }
-}
+/// Errors in the simulator's settings.
+pub type SimError = crate::setting::SettingError;
 
 /// How a run is integrated and when it counts as diverged.
 #[derive(Clone, Debug, PartialEq)]
@@ -167,7 +139,7 @@ fn positive(name: &'static str, value: f64) -> Result<(), SimError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(SimError::Setting {
+        Err(SimError::Rule {
             name,
             rule: "a finite number > 0",
             value,
@@ -239,7 +211,7 @@ impl Flight {
 
     pub fn validate(&self) -> Result<(), SimError> {
         if !(self.delay_s.is_finite() && self.delay_s >= 0.0) {
-            return Err(SimError::Setting {
+            return Err(SimError::Rule {
                 name: "delay",
                 rule: "a finite number >= 0",
                 value: self.delay_s,

@@ -396,7 +396,7 @@ fn campaign_errors_name_the_file_line_key_and_fix() {
         ),
         (
             "[sim]\nduration_s = 40.0\nextend_until_decided_s = 20.0\n",
-            ":11: [sim]: extend_until_decided_s = 20 must be a duration at least duration_s = 40",
+            ":11: [sim]: extend_until_decided_s = 20 must be a duration at least the run's (40 s)",
         ),
         (
             "[dispersion]\nreset_threshold = 0.01\n",
