@@ -27,10 +27,11 @@ bin=$PWD/target/release/adaptmc
 # A run stopped by SIGINT, then by SIGKILL, is readable by DuckDB and Polars as it stands, and
 # --resume completes it.
 partial="$root/partial"
-listed() { # the number of parts the manifest lists
-  local n
+listed() { # the number of parts the manifest and its log list
+  local n m
   n=$(grep -s -c '"file": "runs/' "$partial/manifest.json" || true)
-  echo "${n:-0}"
+  m=$(cat "$partial/manifest.parts.jsonl" 2> /dev/null | wc -l)
+  echo "$((${n:-0} + m))"
 }
 interrupt() { # SIGNAL RUN-ARGS...: starts a run, sends SIGNAL once it has recorded one more
   # part than it started with (however slow the machine), prints its stderr

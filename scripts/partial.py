@@ -3,7 +3,7 @@ Polars, as an analyst would before resuming it.
 
 Usage: partial.py DIR [KEPT], where KEPT is the run count adaptmc printed on interruption
 ("interrupted: KEPT of M runs kept; ..."). Checks that both tools read every complete part and
-nothing else: the rows the manifest lists (and KEPT, when given), whole scenarios only (every
+nothing else: the rows the manifest and its log list (and KEPT, when given), whole scenarios only (every
 controller of a scenario), no run twice. Exits non-zero on a mismatch.
 """
 
@@ -24,6 +24,15 @@ def check(condition, message):
 
 run = Path(sys.argv[1])
 manifest = json.loads((run / "manifest.json").read_text())
+# A partial run's parts: the manifest's, and those its log adds since (complete lines only: a
+# kill may cut the last one short).
+log = run / "manifest.parts.jsonl"
+if log.exists():
+    text = log.read_text()
+    for line in text[: text.rfind("\n") + 1].splitlines():
+        part = json.loads(line)
+        if part not in manifest["parts"]:
+            manifest["parts"].append(part)
 listed = sum(part["rows"] for part in manifest["parts"])
 controllers = len(manifest["controllers"])
 check(manifest["status"] == "partial", f"the manifest says partial ({len(manifest['parts'])} parts)")

@@ -141,6 +141,23 @@ fn plot_file(text: &str) -> Result<PathBuf, String> {
     }
 }
 
+/// A link: a relative path, or an http(s) URL; no other scheme (`javascript:`, `file:`, `data:`).
+fn parse_href(text: &str) -> Result<String, String> {
+    let scheme = text
+        .split_once(':')
+        .map(|(s, _)| s)
+        .filter(|s| !s.contains(['/', '?', '#']));
+    match scheme {
+        Some(s) if !["http", "https"].contains(&s.to_ascii_lowercase().as_str()) => Err(format!(
+            "{text:?}: give a path relative to the report (../2026-12-20/report.html) or an http(s) URL, not a {s}: link"
+        )),
+        _ if text.chars().any(char::is_control) => {
+            Err(format!("{text:?}: a link holds no control characters"))
+        }
+        _ => Ok(text.to_string()),
+    }
+}
+
 /// `K/N` with 0 <= K < N.
 fn parse_shard(text: &str) -> Result<(u64, u64), String> {
     let bad = || format!("{text:?}: give the shard as K/N with 0 <= K < N, like 0/4");
@@ -227,7 +244,7 @@ pub struct ReportArgs {
     #[arg(long, default_value_t = 3)]
     pub worst: usize,
     /// The previous night's report, linked from this one (a path relative to the report).
-    #[arg(long, value_name = "HREF")]
+    #[arg(long, value_name = "HREF", value_parser = parse_href)]
     pub previous: Option<String>,
 }
 
@@ -304,15 +321,26 @@ pub struct FlyArgs {
 /// Worker threads.
 #[derive(Debug, Clone, Copy, Args)]
 pub struct Threads {
-    /// Worker threads [default: all cores].
+    /// Worker threads, at most the CPUs this process may use [default: all of them].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
     threads: Option<u64>,
 }
 
 impl Threads {
-    /// The count asked for; `None` for all cores.
-    pub fn get(self) -> Option<usize> {
-        self.threads.map(|t| t as usize)
+    /// The count asked for, at most this machine's CPUs; `None` for all of them.
+    pub fn get(self) -> anyhow::Result<Option<usize>> {
+        let Some(asked) = self.threads else {
+            return Ok(None);
+        };
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let asked = usize::try_from(asked).unwrap_or(usize::MAX);
+        if asked > cpus {
+            anyhow::bail!(
+                "--threads {asked} is more than the {} this process may use: more threads than CPUs only slow a run down; give at most {cpus}, or leave --threads out for all of them",
+                adaptmc::text::count(cpus, "CPU")
+            );
+        }
+        Ok(Some(asked))
     }
 }
 

@@ -51,7 +51,7 @@ pub fn run(args: &BenchArgs) -> Result<Exit> {
     let flights = vec![flight; runs];
     let threads = args
         .threads
-        .get()
+        .get()?
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let isa = match &args.isa {
         Some(name) => Isa::available(name).map_err(|e| anyhow::anyhow!("--isa: {e}"))?,

@@ -26,6 +26,8 @@ pub fn run(args: &NightlyArgs) -> Result<Exit> {
             .to_string(),
         None => jiff::Timestamp::now().strftime("%Y-%m-%d").to_string(),
     };
+    // A bad --threads is the night's error, before any campaign flies.
+    args.fly.threads.get()?;
     let mut suites = Vec::new();
     for entry in nightly_campaigns(&args.campaigns, &args.only)? {
         let suite = match entry {
@@ -96,7 +98,7 @@ fn night(
     }
     let out = run::dir::claim_fresh(&root.join(date))?;
     let options = RunOptions {
-        threads: args.fly.threads.get(),
+        threads: args.fly.threads.get()?,
         ..RunOptions::new(out.clone(), run::new_run_id())
     };
     let progress = Progress::new(args.fly.quiet);

@@ -29,7 +29,8 @@ pub fn run(args: &RunArgs) -> Result<Exit> {
     campaign
         .sampler()
         .map_err(|e| anyhow::anyhow!("{}: campaign.sampler: {e}", args.file.display()))?;
-    let shard = shard_of(args)?;
+    let shard = shard_of(args, campaign.samples)?;
+    let threads = args.fly.threads.get()?;
     if shard.is_some() && args.out.is_none() {
         bail!("a shard needs --out DIR, the run directory every shard of the run writes into");
     }
@@ -54,10 +55,6 @@ pub fn run(args: &RunArgs) -> Result<Exit> {
     if !args.fly.quiet {
         let controllers = campaign.controllers.len();
         let what = match shard {
-            Some(s) if s.scenarios(campaign.samples).is_empty() => format!(
-                "shard {s} of {}: no scenarios (only {} to share)",
-                campaign.name, campaign.samples
-            ),
             Some(s) => {
                 let range = s.scenarios(campaign.samples);
                 format!(
@@ -87,7 +84,7 @@ pub fn run(args: &RunArgs) -> Result<Exit> {
     let options = RunOptions {
         out: out.clone(),
         run_id,
-        threads: args.fly.threads.get(),
+        threads,
         resume: args.resume,
         shard,
         stop: Some(super::signals::watch()?),
@@ -156,13 +153,26 @@ pub fn run(args: &RunArgs) -> Result<Exit> {
 }
 
 /// The shard to fly: `--shard`, or a Slurm array task, or a Kubernetes indexed job's
-/// completion index.
-fn shard_of(args: &RunArgs) -> Result<Option<Shard>> {
+/// completion index; checked against the campaign's `samples`.
+fn shard_of(args: &RunArgs, samples: usize) -> Result<Option<Shard>> {
+    let Some((shard, from)) = shard_given(args)? else {
+        return Ok(None);
+    };
+    if let Some(problem) = shard.problem(samples) {
+        bail!("{problem} (from {from})");
+    }
+    Ok(Some(shard))
+}
+
+/// The shard asked for, and where it came from.
+fn shard_given(args: &RunArgs) -> Result<Option<(Shard, &'static str)>> {
     if let Some((index, count)) = args.shard {
-        return Ok(Some(Shard {
-            index: index as usize,
-            count: count as usize,
-        }));
+        let size = |v: u64| usize::try_from(v).unwrap_or(usize::MAX);
+        let shard = Shard {
+            index: size(index),
+            count: size(count),
+        };
+        return Ok(Some((shard, "--shard")));
     }
     let var = |name: &str| std::env::var(name).ok().filter(|v| !v.trim().is_empty());
     let number = |name: &str, text: &str| -> Result<usize> {
@@ -170,39 +180,46 @@ fn shard_of(args: &RunArgs) -> Result<Option<Shard>> {
             .parse()
             .map_err(|_| anyhow::anyhow!("{name}={text:?} is not a whole number"))
     };
-    let (index, count, from) = if let (Some(id), Some(count)) =
-        (var("SLURM_ARRAY_TASK_ID"), var("SLURM_ARRAY_TASK_COUNT"))
-    {
-        let min = var("SLURM_ARRAY_TASK_MIN").unwrap_or_else(|| "0".into());
-        let (id, min) = (
-            number("SLURM_ARRAY_TASK_ID", &id)?,
-            number("SLURM_ARRAY_TASK_MIN", &min)?,
-        );
-        (
-            id.saturating_sub(min),
-            number("SLURM_ARRAY_TASK_COUNT", &count)?,
+    if let (Some(id), Some(count)) = (var("SLURM_ARRAY_TASK_ID"), var("SLURM_ARRAY_TASK_COUNT")) {
+        let id = number("SLURM_ARRAY_TASK_ID", &id)?;
+        let count = number("SLURM_ARRAY_TASK_COUNT", &count)?;
+        let min = match var("SLURM_ARRAY_TASK_MIN") {
+            Some(min) => number("SLURM_ARRAY_TASK_MIN", &min)?,
+            None => 0,
+        };
+        let max = match var("SLURM_ARRAY_TASK_MAX") {
+            Some(max) => Some(number("SLURM_ARRAY_TASK_MAX", &max)?),
+            None => None,
+        };
+        let steps = max.map(|max| max.checked_sub(min).map(|d| d + 1));
+        if id < min || max.is_some_and(|max| id > max) || steps.is_some_and(|n| n != Some(count)) {
+            bail!(
+                "SLURM_ARRAY_TASK_ID={id} with SLURM_ARRAY_TASK_MIN={min}, SLURM_ARRAY_TASK_MAX={} and SLURM_ARRAY_TASK_COUNT={count} is not a shard: submit the array as --array=0-{} (task ids from MIN to MAX with step 1, COUNT of them)",
+                max.map_or("unset".to_string(), |m| m.to_string()),
+                count.saturating_sub(1)
+            );
+        }
+        let shard = Shard {
+            index: id - min,
+            count,
+        };
+        return Ok(Some((
+            shard,
             "SLURM_ARRAY_TASK_ID of SLURM_ARRAY_TASK_COUNT",
-        )
-    } else if let Some(index) = var("JOB_COMPLETION_INDEX") {
+        )));
+    }
+    if let Some(index) = var("JOB_COMPLETION_INDEX") {
         let count = var("ADAPTMC_SHARD_COUNT").with_context(|| {
             "JOB_COMPLETION_INDEX is set (a Kubernetes indexed job) but ADAPTMC_SHARD_COUNT is not: \
              set it to the job's completions, as scripts/k8s/indexed-job.yaml does"
         })?;
-        (
-            number("JOB_COMPLETION_INDEX", &index)?,
-            number("ADAPTMC_SHARD_COUNT", &count)?,
-            "JOB_COMPLETION_INDEX of ADAPTMC_SHARD_COUNT",
-        )
-    } else {
-        return Ok(None);
-    };
-    if count == 0 || index >= count {
-        bail!(
-            "shard {index} of {count} (from {from}) is not a shard: the array's task ids must run \
-             0..N-1 (or MIN..MIN+N-1) with step 1"
-        );
+        let shard = Shard {
+            index: number("JOB_COMPLETION_INDEX", &index)?,
+            count: number("ADAPTMC_SHARD_COUNT", &count)?,
+        };
+        return Ok(Some((shard, "JOB_COMPLETION_INDEX of ADAPTMC_SHARD_COUNT")));
     }
-    Ok(Some(Shard { index, count }))
+    Ok(None)
 }
 
 /// Loads a campaign with its gate rules (checked against its controllers), and prints its

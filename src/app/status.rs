@@ -10,6 +10,10 @@ use adaptmc::text::count;
 
 pub fn status(dir: &std::path::Path) -> Result<Exit> {
     let state = RunState::read(dir)?;
+    if state.is_complete() {
+        // A complete run's rows are checked against its manifest, as every reader does.
+        run::open_complete(dir)?;
+    }
     println!("{}: {}", dir.display(), state.describe(dir));
     Ok(if !state.damage().is_empty() {
         Exit::Error

@@ -13,6 +13,9 @@ pub use scenario::{COMMAND_KINDS, Scenario};
 
 use std::path::Path;
 
+/// The most scenarios a campaign flies.
+pub const MAX_SAMPLES: usize = 100_000_000;
+
 /// An error in a campaign file, located as precisely as the error allows.
 #[derive(Debug, thiserror::Error)]
 #[error("{file}{}: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]

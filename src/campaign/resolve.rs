@@ -160,23 +160,23 @@ impl Campaign {
 fn resolve(ctx: &Ctx<'_>, raw: CampaignFile) -> Result<Campaign, CampaignError> {
     let c = &raw.campaign;
     let name = c.name.get_ref().trim().to_string();
-    let valid_name = !name.is_empty()
-        && name
-            .chars()
-            .all(|ch| ch.is_ascii_alphanumeric() || "-_.".contains(ch));
-    if !valid_name {
+    if let Some(problem) = crate::text::path_name_problem(&name) {
         return Err(ctx.err(
             Some(c.name.span()),
             format!(
-                "campaign.name '{name}' is used in paths: use letters, digits, '-', '_' or '.'"
+                "campaign.name {name:?} {problem}; it names the run's directory: use 1 to {} letters, digits, '-', '_' or '.', not first a '.'",
+                crate::text::NAME_MAX
             ),
         ));
     }
     let samples = *c.samples.get_ref();
-    if !(1..=100_000_000).contains(&samples) {
+    if !(1..=super::MAX_SAMPLES as i64).contains(&samples) {
         return Err(ctx.err(
             Some(c.samples.span()),
-            format!("campaign.samples must be between 1 and 100000000, got {samples}"),
+            format!(
+                "campaign.samples must be between 1 and {}, got {samples}",
+                super::MAX_SAMPLES
+            ),
         ));
     }
     let seed = u64::try_from(*c.seed.get_ref())
@@ -419,6 +419,15 @@ fn resolve_controllers(
             .or_else(|| spec.preset.clone())
             .or_else(|| spec.law.clone())
             .unwrap_or_default();
+        if let Some(problem) = crate::text::path_name_problem(&name) {
+            return Err(ctx.err(
+                span,
+                format!(
+                    "[[controller]] name {name:?} {problem}; it names files and rows of the results: use 1 to {} letters, digits, '-', '_' or '.', not first a '.'",
+                    crate::text::NAME_MAX
+                ),
+            ));
+        }
         if controllers.iter().any(|c| c.name == name) {
             return Err(ctx.err(
                 span,

@@ -6,6 +6,13 @@
 //! longer), or how it stopped: `diverged` (‖x‖ past the bound), `non_finite`,
 //! `integrator_limit` (the law too stiff to integrate even in sub-steps).
 //!
+//! A run that diverged has its metrics up to the stop (`t_end_s`), the divergence included.
+//! One whose state went non-finite has +inf for the integrals and peaks of its error and sizes
+//! (`ise_theta`, `l2_e`, `max_abs_*`), which were not finite at the stop; one stopped because its
+//! law was too stiff to integrate (`integrator_limit`) has NaN for them, unknown past the stop
+//! (gates and the summary rank NaN worst). Metrics of the verdict's window are null for every
+//! run that stopped early.
+//!
 //! Every metric but the limit-cycle test (which keeps at most 8192 samples) is accumulated
 //! sample by sample in constant memory.
 
@@ -540,19 +547,29 @@ impl Recorder {
             _ => None,
         };
         let finding = |f: fn(&verdict::Findings) -> f64| findings.as_ref().map_or(f64::NAN, f);
+        // A state gone non-finite stops the run before the sample is taken in: its error and
+        // sizes at the stop were not finite, so their integrals and peaks are +inf. A law too
+        // stiff to integrate stops the run with the rest of it unknown: NaN, which gates and
+        // the summary rank worst. Never what the samples before the stop sum to (zero at the
+        // first step).
+        let blown = |v: f64| match flown.stop {
+            Stop::NonFinite => f64::INFINITY,
+            Stop::IntegratorLimit => f64::NAN,
+            _ => v,
+        };
         RunMetrics {
-            ise_theta: self.ise,
-            l2_e: self.e2.sqrt(),
-            max_abs_e: self.max_abs_e,
+            ise_theta: blown(self.ise),
+            l2_e: blown(self.e2.sqrt()),
+            max_abs_e: blown(self.max_abs_e),
             max_abs_e_window: if completed {
                 self.max_abs_e_window
             } else {
                 f64::NAN
             },
-            max_abs_theta_error_rad: self.max_abs_theta_error,
-            max_abs_q: self.max_abs_q,
-            max_abs_u: self.max_abs_u,
-            max_abs_du_rad_s: self.max_abs_du,
+            max_abs_theta_error_rad: blown(self.max_abs_theta_error),
+            max_abs_q: blown(self.max_abs_q),
+            max_abs_u: blown(self.max_abs_u),
+            max_abs_du_rad_s: blown(self.max_abs_du),
             ultimate_bound_e: if completed {
                 self.ultimate_bound
             } else {

@@ -50,6 +50,26 @@ pub fn temporary(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
 }
 
+/// Removes the temporary files ([`temporary`]) of `names` in `dir` that a killed writer left:
+/// called by the holder of the lock under which those files are written, so none is live.
+pub fn remove_temporaries(dir: &Path, names: &[&str]) -> Result<(), RunError> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(inner) = name.strip_prefix('.').and_then(|n| n.strip_suffix(".tmp")) else {
+            continue;
+        };
+        let of = inner.rsplit_once('.').map_or(inner, |(n, _pid)| n);
+        if names.contains(&of) {
+            let path = entry.path();
+            std::fs::remove_file(&path).map_err(|e| io_error(Op::Write, &path, &e))?;
+        }
+    }
+    Ok(())
+}
+
 /// Writes `bytes` to `path` atomically: readers see the old file or the whole new one, and a
 /// failed write (a full disk) leaves nothing under `path` or the temporary name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
@@ -124,9 +144,47 @@ impl Write for HashingFile {
     }
 }
 
-/// Size and SHA-256 (hex) of the file at `path`.
+/// Opens the regular file at `path` for reading: a link (as the last component), a FIFO or a
+/// device is refused without a read, so that a crafted run directory cannot make a reader
+/// follow it out of the run or wait forever.
+pub fn open_regular(path: &Path) -> io::Result<File> {
+    let mut options = std::fs::OpenOptions::new();
+    options.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        // Opening a FIFO without O_NONBLOCK waits for a writer; on a regular file it is moot.
+        options.custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK);
+    }
+    let file = options.open(path).map_err(|e| {
+        #[cfg(unix)]
+        if e.raw_os_error() == Some(libc::ELOOP) {
+            return io::Error::new(
+                io::ErrorKind::InvalidInput,
+                "a symbolic link, not a regular file",
+            );
+        }
+        e
+    })?;
+    if !file.metadata()?.is_file() {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            "not a regular file (a FIFO, a device or a directory)",
+        ));
+    }
+    Ok(file)
+}
+
+/// The text of the regular file at `path` ([`open_regular`]).
+pub fn read_text(path: &Path) -> io::Result<String> {
+    let mut text = String::new();
+    open_regular(path)?.read_to_string(&mut text)?;
+    Ok(text)
+}
+
+/// Size and SHA-256 (hex) of the regular file at `path` ([`open_regular`]).
 pub fn digest(path: &Path) -> io::Result<(u64, String)> {
-    let mut file = File::open(path)?;
+    let mut file = open_regular(path)?;
     let mut hasher = Sha256::new();
     let mut buf = vec![0u8; 1 << 20];
     let mut bytes = 0u64;

@@ -49,7 +49,34 @@ pub struct Shard {
     pub count: usize,
 }
 
+/// The most shards a run is split in.
+pub const MAX_SHARDS: usize = 1_000_000;
+
 impl Shard {
+    /// Why this is not a shard of a run of `samples` scenarios: a count of 1 to
+    /// [`MAX_SHARDS`] and at most `samples` (each shard flies a scenario at least), an index
+    /// below the count.
+    pub fn problem(self, samples: usize) -> Option<String> {
+        let Shard { index, count } = self;
+        if count == 0 || count > MAX_SHARDS {
+            Some(format!(
+                "shard {index}/{count}: a run is split in 1 to {MAX_SHARDS} shards"
+            ))
+        } else if count > samples {
+            Some(format!(
+                "shard {index}/{count}: {} cannot be split in {count} shards; use at most {samples}",
+                crate::text::count(samples, "scenario")
+            ))
+        } else if index >= count {
+            Some(format!(
+                "shard {index}/{count}: shards of {count} are numbered 0 to {}",
+                count - 1
+            ))
+        } else {
+            None
+        }
+    }
+
     /// The scenarios of this shard among `samples`: contiguous, so that every controller of
     /// a scenario flies in one shard.
     pub fn scenarios(self, samples: usize) -> Range<usize> {
@@ -74,7 +101,7 @@ impl std::fmt::Display for Shard {
 }
 
 /// A complete Parquet file of the runs table: every run of its scenarios, every controller.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct Part {
     /// Relative to the run directory.
     pub file: String,
@@ -108,7 +135,136 @@ impl std::fmt::Display for Damage {
     }
 }
 
+/// The log a writer appends each part to, one JSON line a part, beside its manifest file
+/// (`manifest.parts.jsonl`, `shards/0-of-4.parts.jsonl`): a part costs a line, not a rewrite
+/// of the manifest. The manifest takes the log's parts in when its writer opens it again and
+/// when the run (or shard) completes, and the log goes.
+pub fn log_file(manifest_file: &Path) -> std::path::PathBuf {
+    manifest_file.with_extension("parts.jsonl")
+}
+
 impl Manifest {
+    /// What makes this manifest impossible for adaptmc to have written, before any part is
+    /// read: names that are not plain, counts that do not multiply out, a shard outside its
+    /// split, parts not named for their scenarios (so never a path out of `runs/`), parts
+    /// that overlap or hold another number of rows than their scenarios times the
+    /// controllers, or a complete manifest with scenarios in no part. Parts in scenario order.
+    pub fn problem(&self) -> Option<String> {
+        let plain = |what: &str, name: &str| {
+            crate::text::path_name_problem(name)
+                .map(|p| format!("{what} {:?} {p}", crate::text::printable(name).as_ref()))
+        };
+        if let Some(p) = plain("campaign", &self.campaign) {
+            return Some(p);
+        }
+        if let Some((what, v)) = [
+            ("run_id", &self.run_id),
+            ("campaign_file", &self.campaign_file),
+        ]
+        .into_iter()
+        .find(|(_, v)| v.chars().any(char::is_control))
+        {
+            return Some(format!(
+                "{what} {:?} holds a control character",
+                crate::text::printable(v).as_ref()
+            ));
+        }
+        if self.controllers.is_empty() {
+            return Some("it lists no controller".into());
+        }
+        for (k, c) in self.controllers.iter().enumerate() {
+            if let Some(p) = plain("controller", c) {
+                return Some(p);
+            }
+            if self.controllers[..k].contains(c) {
+                return Some(format!("controller {c} is listed twice"));
+            }
+        }
+        if !(1..=crate::campaign::MAX_SAMPLES).contains(&self.samples) {
+            return Some(format!(
+                "samples is {}, not 1 to {}",
+                self.samples,
+                crate::campaign::MAX_SAMPLES
+            ));
+        }
+        let controllers = self.controllers.len();
+        let runs = self.samples * controllers;
+        if self.runs != runs {
+            return Some(format!(
+                "runs is {} where samples x controllers is {runs}",
+                self.runs
+            ));
+        }
+        let own = match self.shard {
+            Some(shard) => {
+                if let Some(p) = shard.problem(self.samples) {
+                    return Some(p);
+                }
+                shard.scenarios(self.samples)
+            }
+            None => 0..self.samples,
+        };
+        if self.scenarios != [own.start, own.end] {
+            return Some(format!(
+                "its writer's scenarios are {} to {} where {} flies {} to {}",
+                self.scenarios[0],
+                self.scenarios[1],
+                self.shard
+                    .map_or("the run".to_string(), |s| format!("shard {s}")),
+                own.start,
+                own.end
+            ));
+        }
+        if self.part_scenarios == 0 {
+            return Some("part_scenarios is 0".into());
+        }
+        if ![STATUS_PARTIAL, STATUS_COMPLETE].contains(&self.status.as_str()) {
+            return Some(format!(
+                "status {:?} is neither {STATUS_PARTIAL} nor {STATUS_COMPLETE}",
+                crate::text::printable(&self.status).as_ref()
+            ));
+        }
+        let mut at = own.start;
+        for p in &self.parts {
+            let [first, end] = p.scenarios;
+            let file = crate::text::printable(&p.file);
+            if !(first < end && own.start <= first && end <= own.end) {
+                return Some(format!(
+                    "part {file} holds scenarios {first} to {end}, not within {} to {}",
+                    own.start, own.end
+                ));
+            }
+            if p.file != Part::file_for(first, end) {
+                return Some(format!(
+                    "part {file:?} of scenarios {first} to {end} is not named {}: a part is a plain file of runs/ named for its scenarios",
+                    Part::file_for(first, end)
+                ));
+            }
+            if first < at {
+                return Some(format!(
+                    "part {file} overlaps the part before it: scenario {first} would count twice"
+                ));
+            }
+            let rows = (end - first) * controllers;
+            if p.rows != rows {
+                return Some(format!(
+                    "part {file} says {} rows where its {} x {} hold {rows}",
+                    p.rows,
+                    crate::text::count(end - first, "scenario"),
+                    crate::text::count(controllers, "controller")
+                ));
+            }
+            at = end;
+        }
+        if self.is_complete() && !self.missing().is_empty() {
+            return Some(format!(
+                "it says complete, but scenarios {} are in no part",
+                super::status::ranges_text(&self.missing())
+            ));
+        }
+        None
+    }
+
     pub fn is_complete(&self) -> bool {
         self.status == STATUS_COMPLETE
     }
@@ -141,25 +297,17 @@ impl Manifest {
         missing
     }
 
-    /// Checks every part against the disk: present, of its size and its SHA-256.
+    /// Checks every part against the disk: present, a regular file (not a link, a FIFO or a
+    /// device) in a real `runs/` directory, of its size and its SHA-256.
     pub fn verify(&self, dir: &Path) -> Vec<Damage> {
+        let runs_is_real = std::fs::symlink_metadata(dir.join("runs")).is_ok_and(|m| m.is_dir());
         self.parts
             .iter()
             .filter_map(|p| {
-                let problem = match dir::digest(&dir.join(&p.file)) {
-                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => "missing".to_string(),
-                    Err(e) => format!("cannot read: {e}"),
-                    Ok((bytes, _)) if bytes != p.bytes => {
-                        format!(
-                            "{bytes} bytes where the manifest says {}: truncated or changed",
-                            p.bytes
-                        )
-                    }
-                    Ok((_, sha)) if sha != p.sha256 => format!(
-                        "SHA-256 {sha} where the manifest says {}: its bytes changed",
-                        p.sha256
-                    ),
-                    Ok(_) => return None,
+                let problem = if runs_is_real {
+                    check_part(&dir.join(&p.file), p)?
+                } else {
+                    "runs/ is missing or not a directory (a link?): parts are read from the run's own runs/ only".to_string()
                 };
                 Some(Damage {
                     file: p.file.clone(),
@@ -184,6 +332,40 @@ impl Manifest {
             ),
             KeyValue::new("adaptmc.campaign_toml".into(), campaign_text.to_string()),
         ]
+    }
+}
+
+/// What is wrong with the file at `path` as the part `p`, if anything; the file's type is
+/// looked at before it is opened, so that a FIFO or a device is never read.
+fn check_part(path: &Path, p: &Part) -> Option<String> {
+    match std::fs::symlink_metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Some("missing".into()),
+        Err(e) => return Some(format!("cannot read: {e}")),
+        Ok(m) if !m.file_type().is_file() => {
+            return Some(
+                "not a regular file (a link, a FIFO or a device): parts are plain files".into(),
+            );
+        }
+        Ok(m) if m.len() != p.bytes => {
+            return Some(format!(
+                "{} bytes where the manifest says {}: truncated or changed",
+                m.len(),
+                p.bytes
+            ));
+        }
+        Ok(_) => {}
+    }
+    match dir::digest(path) {
+        Err(e) => Some(format!("cannot read: {e}")),
+        Ok((bytes, _)) if bytes != p.bytes => Some(format!(
+            "{bytes} bytes where the manifest says {}: truncated or changed",
+            p.bytes
+        )),
+        Ok((_, sha)) if sha != p.sha256 => Some(format!(
+            "SHA-256 {sha} where the manifest says {}: its bytes changed",
+            p.sha256
+        )),
+        Ok(_) => None,
     }
 }
 

@@ -19,6 +19,7 @@ use crate::summary::{
 };
 use crate::table::TableError;
 use crate::table::read::{column, read_columns};
+use crate::text;
 
 /// A run's summary and paired comparisons.
 #[derive(Clone, Debug)]
@@ -34,6 +35,7 @@ pub fn merge(dir: &Path, events: &dyn Events) -> Result<(Manifest, Merged), RunE
         &dir.join(".lock"),
         &format!("run directory {}", dir.display()),
     )?;
+    dir::remove_temporaries(dir, &super::RUN_FILES)?;
     let mut manifest = whole_manifest(dir)?;
     let merged = finish(dir, &mut manifest, events)?;
     Ok((manifest, merged))
@@ -66,6 +68,7 @@ fn whole_manifest(dir: &Path) -> Result<Manifest, RunError> {
             if done.len() != shards.len() {
                 return Err(incomplete(&state));
             }
+            same_run(done.iter().copied(), dir)?;
             let mut whole = done[0].clone();
             whole.shard = None;
             whole.scenarios = [0, whole.samples];
@@ -77,9 +80,60 @@ fn whole_manifest(dir: &Path) -> Result<Manifest, RunError> {
                 .map(|m| m.started_utc.clone())
                 .min()
                 .expect("a shard");
+            if let Some(problem) = whole.problem().or_else(|| {
+                let missing = whole.missing();
+                (!missing.is_empty()).then(|| {
+                    format!(
+                        "scenarios {} are in no shard's part",
+                        super::status::ranges_text(&missing)
+                    )
+                })
+            }) {
+                return Err(RunError::Damaged(format!(
+                    "{}: its shards do not make one run: {problem}",
+                    dir.display()
+                )));
+            }
             Ok(whole)
         }
     }
+}
+
+/// Shards of one run agree on everything but their own scenarios and parts.
+fn same_run<'m>(shards: impl Iterator<Item = &'m Manifest>, dir: &Path) -> Result<(), RunError> {
+    let identity = |m: &Manifest| {
+        [
+            ("campaign", m.campaign.clone()),
+            ("campaign_sha256", m.campaign_sha256.clone()),
+            ("seed", m.seed.to_string()),
+            ("samples", m.samples.to_string()),
+            ("sampler", m.sampler.clone()),
+            ("controllers", m.controllers.join(", ")),
+            ("shard count", m.shard.map_or(0, |s| s.count).to_string()),
+            ("run_id", m.run_id.clone()),
+        ]
+    };
+    let mut shards = shards;
+    let Some(first) = shards.next() else {
+        return Ok(());
+    };
+    for other in shards {
+        for ((what, a), (_, b)) in identity(first).into_iter().zip(identity(other)) {
+            if a != b {
+                let name = |m: &Manifest| m.shard.map_or_else(String::new, |s| s.to_string());
+                return Err(RunError::Damaged(format!(
+                    "{}: shards {} and {} are of different runs: {what} {} there, {} here; fly shard {} again into a directory of its own run",
+                    dir.display(),
+                    name(first),
+                    name(other),
+                    text::printable(&a),
+                    text::printable(&b),
+                    name(other)
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Merges a whole run whose writer (holding its lock) has flown every part.
@@ -104,6 +158,7 @@ pub(super) fn merge_if_last(dir: &Path, events: &dyn Events) -> Result<Option<Me
     if dir.join("manifest.json").exists() {
         return Ok(None);
     }
+    dir::remove_temporaries(dir, &super::RUN_FILES)?;
     let state = RunState::read(dir)?;
     let RunState::Sharded { shards, .. } = &state else {
         return Ok(None);
@@ -121,7 +176,7 @@ pub(super) fn merge_if_last(dir: &Path, events: &dyn Events) -> Result<Option<Me
 /// Writes the summary and comparisons of `manifest`'s parts, then the manifest, complete.
 fn finish(dir: &Path, manifest: &mut Manifest, events: &dyn Events) -> Result<Merged, RunError> {
     let source = dir.join("campaign.toml");
-    let text = std::fs::read_to_string(&source).map_err(|e| io_error(Op::Read, &source, &e))?;
+    let text = dir::read_text(&source).map_err(|e| io_error(Op::Read, &source, &e))?;
     let campaign = Campaign::from_toml(&source.display().to_string(), &text)
         .map_err(|e| RunError::Damaged(e.to_string()))?;
     if campaign.sha256 != manifest.campaign_sha256 {
@@ -130,6 +185,7 @@ fn finish(dir: &Path, manifest: &mut Manifest, events: &dyn Events) -> Result<Me
             source.display()
         )));
     }
+    super::status::check_rows(dir, manifest)?;
     let parts: Vec<PathBuf> = manifest.parts.iter().map(|p| dir.join(&p.file)).collect();
     let merged = summarize(&parts, &manifest.controllers, campaign.confidence)?;
     let metadata = manifest.parquet_metadata(&text);
@@ -149,6 +205,7 @@ fn finish(dir: &Path, manifest: &mut Manifest, events: &dyn Events) -> Result<Me
     manifest.finished_utc = Some(utc_now());
     let json = serde_json::to_string_pretty(&manifest).expect("a manifest serializes");
     dir::write_atomic(&dir.join("manifest.json"), json.as_bytes())?;
+    super::remove_log(&dir.join("manifest.json"))?;
     if let Err(e) = dir::point_latest(dir, &manifest.campaign) {
         events.warning(&format!(
             "the run is complete, but its latest link was not updated: {e}"

@@ -30,6 +30,7 @@ use crate::sim::kernel::Isa;
 use crate::sim::{Flight, Observer};
 use crate::table::TableError;
 use crate::table::runs::{Row, RunsWriter};
+use crate::text;
 use dir::{Lock, Op, io_error};
 use manifest::{Part, STATUS_COMPLETE, STATUS_PARTIAL};
 
@@ -271,8 +272,9 @@ struct Writer<'c> {
 
 impl<'c> Writer<'c> {
     /// Opens `options.out` for writing: a new run (the directory missing or empty, or for a
-    /// shard, holding only shards of the same campaign), or with `resume`, the interrupted
-    /// run there, its parts verified and anything incomplete removed.
+    /// shard, holding only shards of the same run), or with `resume`, the interrupted run
+    /// there, its parts verified and anything incomplete removed. A directory refused is
+    /// refused before anything is written into it.
     fn open(
         campaign: &'c Campaign,
         options: &RunOptions,
@@ -281,25 +283,31 @@ impl<'c> Writer<'c> {
     ) -> Result<Self, RunError> {
         let out = options.out.clone();
         let create = |p: &Path| std::fs::create_dir_all(p).map_err(|e| io_error(Op::Create, p, &e));
+        let whole = out.join("manifest.json");
+        match options.shard {
+            // A run is there: resumed, or refused below with what to do.
+            None if whole.exists() => {}
+            None => ensure_empty(&out)?,
+            Some(shard) => check_shard_directory(&out, campaign, shard)?,
+        }
         create(&out)?;
-        let (manifest_file, lock) = match options.shard {
-            None => {
-                let lock = Lock::take(
-                    &out.join(".lock"),
-                    &format!("run directory {}", out.display()),
-                )?;
-                (out.join("manifest.json"), lock)
-            }
+        let what = format!("run directory {}", out.display());
+        let (manifest_file, lock, joining) = match options.shard {
+            None => (whole, Lock::take(&out.join(".lock"), &what)?, None),
             Some(shard) => {
+                // The run's lock while this shard checks the directory and joins it (writes
+                // its manifest): the check and the joining are one step, so shards of two
+                // different runs cannot both join one directory.
+                let joining = Lock::wait(&out.join(".lock"), &what)?;
                 create(&out.join("shards"))?;
                 let lock = Lock::take(
                     &out.join(shard.lock_file()),
                     &format!("shard {shard} of {}", out.display()),
                 )?;
-                (out.join(shard.manifest_file()), lock)
+                check_shard_directory(&out, campaign, shard)?;
+                (out.join(shard.manifest_file()), lock, Some(joining))
             }
         };
-        let fresh = || new_manifest(campaign, options, threads);
         let existing = if manifest_file.exists() {
             Some(read_manifest_file(&manifest_file)?)
         } else {
@@ -307,7 +315,7 @@ impl<'c> Writer<'c> {
         };
         let manifest = match (existing, options.resume) {
             (Some(m), true) => {
-                check_same_run(&m, campaign, &out)?;
+                check_same_run(&m, campaign, &out, false)?;
                 m
             }
             (Some(_), false) => {
@@ -322,13 +330,20 @@ impl<'c> Writer<'c> {
                 )));
             }
             (None, _) => {
-                match options.shard {
-                    None => ensure_empty(&out)?,
-                    Some(shard) => check_sibling_shards(&out, campaign, shard)?,
+                if options.shard.is_none() {
+                    ensure_empty(&out)?;
                 }
-                fresh()
+                new_manifest(campaign, options, threads)
             }
         };
+        // Under the locks that guard them, no other writer's temporary files are live.
+        dir::remove_temporaries(&out, &RUN_FILES)?;
+        let name = manifest_file
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned());
+        if let (Some(name), Some(shards)) = (name, manifest_file.parent()) {
+            dir::remove_temporaries(shards, &[&name])?;
+        }
         create(&out.join("runs"))?;
         let campaign_file = out.join("campaign.toml");
         if !campaign_file.exists() {
@@ -344,6 +359,7 @@ impl<'c> Writer<'c> {
         writer.manifest.threads = threads;
         writer.drop_incomplete(events)?;
         writer.save()?;
+        drop(joining);
         Ok(writer)
     }
 
@@ -379,9 +395,31 @@ impl<'c> Writer<'c> {
         Ok(())
     }
 
-    fn save(&self) -> Result<(), RunError> {
+    /// Writes the manifest with every part so far, and drops the log they were in.
+    fn save(&mut self) -> Result<(), RunError> {
+        self.manifest.parts.sort_by_key(|p| p.scenarios);
         let text = serde_json::to_string_pretty(&self.manifest).expect("a manifest serializes");
-        dir::write_atomic(&self.manifest_file, text.as_bytes())
+        dir::write_atomic(&self.manifest_file, text.as_bytes())?;
+        remove_log(&self.manifest_file)
+    }
+
+    /// Records a part written: a line appended to the manifest's log and synced, constant
+    /// work whatever the number of parts before it.
+    fn record(&mut self, part: Part) -> Result<(), RunError> {
+        let log = manifest::log_file(&self.manifest_file);
+        let mut line = serde_json::to_string(&part).expect("a part serializes");
+        line.push('\n');
+        let appended = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log)
+            .and_then(|mut f| {
+                std::io::Write::write_all(&mut f, line.as_bytes())?;
+                f.sync_data()
+            });
+        appended.map_err(|e| io_error(Op::Write, &log, &e))?;
+        self.manifest.parts.push(part);
+        Ok(())
     }
 
     /// Writes the runs of `flown` (consecutive scenarios, every controller) as one part and
@@ -427,15 +465,13 @@ impl<'c> Writer<'c> {
             }
         };
         dir::publish(&tmp, &path)?;
-        self.manifest.parts.push(Part {
+        self.record(Part {
             file,
             scenarios: [first, end],
             rows,
             bytes,
             sha256,
-        });
-        self.manifest.parts.sort_by_key(|p| p.scenarios);
-        self.save()
+        })
     }
 }
 
@@ -483,8 +519,14 @@ fn new_manifest(campaign: &Campaign, options: &RunOptions, threads: usize) -> Ma
     }
 }
 
-/// A resumed (or sibling) manifest must be of this campaign file, seed and sample count.
-fn check_same_run(m: &Manifest, campaign: &Campaign, out: &Path) -> Result<(), RunError> {
+/// A resumed (or sibling) manifest must be of this campaign file, seed, sample count and
+/// sampler.
+fn check_same_run(
+    m: &Manifest,
+    campaign: &Campaign,
+    out: &Path,
+    joining: bool,
+) -> Result<(), RunError> {
     let mut differs = Vec::new();
     if m.campaign_sha256 != campaign.sha256 {
         differs.push(format!(
@@ -506,11 +548,29 @@ fn check_same_run(m: &Manifest, campaign: &Campaign, out: &Path) -> Result<(), R
             m.samples, campaign.samples
         ));
     }
+    if m.sampler != campaign.sampler.to_string() {
+        differs.push(format!(
+            "the sampler ({} there, {} here)",
+            text::printable(&m.sampler),
+            campaign.sampler
+        ));
+    }
     if differs.is_empty() {
         return Ok(());
     }
+    let (what, fix) = if joining {
+        (
+            "holds shards of another run",
+            "every shard of a run needs the campaign file, --seed and --samples of the others, or choose another --out",
+        )
+    } else {
+        (
+            "is a run of another campaign",
+            "resume it with the campaign file, --seed and --samples it started with",
+        )
+    };
     Err(RunError::Invalid(format!(
-        "{} is a run of another campaign: {} differ{}; resume it with the campaign file, --seed and --samples it started with",
+        "{} {what}: {} differ{}; {fix}",
         out.display(),
         differs.join(", "),
         if differs.len() == 1 { "s" } else { "" }
@@ -522,9 +582,12 @@ pub fn short(sha: &str) -> &str {
     &sha[..sha.len().min(12)]
 }
 
-/// A new whole run's directory holds nothing but its lock.
+/// A new whole run's directory is missing or holds nothing but its lock.
 fn ensure_empty(out: &Path) -> Result<(), RunError> {
-    let entries = std::fs::read_dir(out).map_err(|e| io_error(Op::Read, out, &e))?;
+    let entries = match std::fs::read_dir(out) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        other => other.map_err(|e| io_error(Op::Read, out, &e))?,
+    };
     let other = entries.flatten().any(|e| e.file_name() != ".lock");
     if other {
         return Err(RunError::Invalid(format!(
@@ -535,24 +598,96 @@ fn ensure_empty(out: &Path) -> Result<(), RunError> {
     Ok(())
 }
 
-/// A new shard joins a directory that holds only shards of the same campaign, seed, samples
-/// and shard count.
-fn check_sibling_shards(out: &Path, campaign: &Campaign, shard: Shard) -> Result<(), RunError> {
-    if out.join("manifest.json").exists() {
-        return Err(RunError::Invalid(format!(
-            "{} holds a whole run, not shards; choose another --out",
-            out.display()
-        )));
+/// The files a whole run's writer (or its merge) writes at the top of its directory.
+pub(super) const RUN_FILES: [&str; 4] = [
+    "manifest.json",
+    "summary.parquet",
+    "comparisons.parquet",
+    "campaign.toml",
+];
+
+/// A shard joins (or goes on in) a directory that is missing, or holds only
+/// shards of its run: the same campaign file, seed, samples and shard count, no whole run, no
+/// file that is not a shard's, and no part in its scenarios that its manifest does not list.
+fn check_shard_directory(out: &Path, campaign: &Campaign, shard: Shard) -> Result<(), RunError> {
+    let Ok(entries) = std::fs::read_dir(out) else {
+        return Ok(());
+    };
+    let d = out.display();
+    let foreign = |what: String| {
+        RunError::Invalid(format!(
+            "{d} {what}; a shard joins only a directory of its run's shards: choose another --out"
+        ))
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        match name.as_str() {
+            "manifest.json" => {
+                return Err(foreign(
+                    "holds a whole run (manifest.json), not shards".into(),
+                ));
+            }
+            ".lock" | "campaign.toml" | "shards" | "runs" => {}
+            // What a writer or merge killed at the top of the directory left: removed under
+            // the run's lock.
+            _ if RUN_FILES
+                .iter()
+                .any(|f| name.starts_with(&format!(".{f}.")) && name.ends_with(".tmp")) => {}
+            other => {
+                return Err(foreign(format!(
+                    "holds {:?}, which is not a file of a sharded run",
+                    text::printable(other).as_ref()
+                )));
+            }
+        }
     }
+    let toml = out.join("campaign.toml");
+    if toml.exists() {
+        let text = dir::read_text(&toml).map_err(|e| io_error(Op::Read, &toml, &e))?;
+        if dir::hex(&<sha2::Sha256 as sha2::Digest>::digest(text.as_bytes())) != campaign.sha256 {
+            return Err(foreign(format!(
+                "holds shards of another campaign file (its campaign.toml is not {})",
+                campaign.source_name
+            )));
+        }
+    }
+    let mut own_manifest = false;
     for (path, m) in status::shard_manifests(out)? {
-        check_same_run(&m, campaign, out)?;
+        check_same_run(&m, campaign, out, m.shard != Some(shard))?;
         if m.shard.map(|s| s.count) != Some(shard.count) {
             return Err(RunError::Invalid(format!(
-                "{} holds shards of a {}-way split ({}), not of {}; every shard of a run needs the same count",
-                out.display(),
+                "{d} holds shards of a {}-way split ({}), not of {}; every shard of a run needs the same count",
                 m.shard.map_or(0, |s| s.count),
                 path.display(),
                 shard.count
+            )));
+        }
+        own_manifest |= m.shard == Some(shard);
+    }
+    if own_manifest {
+        // The shard started here before: `--resume` goes on with it (its leftovers, a part a
+        // kill left unrecorded, are its own to remove), and without it the run is refused.
+        return Ok(());
+    }
+    let mine = shard.scenarios(campaign.samples);
+    let runs = out.join("runs");
+    let Ok(entries) = std::fs::read_dir(&runs) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let ours = match status::part_range(&name) {
+            Some([a, b]) => a < mine.end && b > mine.start,
+            None => {
+                return Err(foreign(format!(
+                    "holds runs/{:?}, which is not a part of the runs table",
+                    text::printable(&name).as_ref()
+                )));
+            }
+        };
+        if ours {
+            return Err(foreign(format!(
+                "holds runs/{name} in the scenarios of shard {shard}, which has not started there"
             )));
         }
     }
@@ -647,15 +782,56 @@ pub fn run(
     })
 }
 
-/// Reads a manifest file.
+/// Reads a manifest file, with the parts its writer logged since it was written, and checks
+/// it ([`Manifest::problem`]).
 pub fn read_manifest_file(path: &Path) -> Result<Manifest, RunError> {
-    let text = std::fs::read_to_string(path).map_err(|e| io_error(Op::Read, path, &e))?;
-    serde_json::from_str(&text).map_err(|e| {
+    let text = dir::read_text(path).map_err(|e| io_error(Op::Read, path, &e))?;
+    let mut manifest: Manifest = serde_json::from_str(&text).map_err(|e| {
         RunError::Damaged(format!(
             "{} is not a manifest of this adaptmc: {e}",
             path.display()
         ))
-    })
+    })?;
+    let log = manifest::log_file(path);
+    match dir::read_text(&log) {
+        Ok(text) => {
+            let known: std::collections::HashSet<Part> = manifest.parts.iter().cloned().collect();
+            // The text after the last newline is empty, or a line a kill cut short: its part
+            // was never recorded, and flies again.
+            let complete = text.rsplit_once('\n').map_or("", |(lines, _)| lines);
+            for (k, line) in complete.lines().enumerate() {
+                let part: Part = serde_json::from_str(line).map_err(|e| {
+                    RunError::Damaged(format!(
+                        "{} line {}: not a part of this adaptmc: {e}",
+                        log.display(),
+                        k + 1
+                    ))
+                })?;
+                if !known.contains(&part) {
+                    manifest.parts.push(part);
+                }
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(io_error(Op::Read, &log, &e)),
+    }
+    manifest.parts.sort_by_key(|p| p.scenarios);
+    if let Some(problem) = manifest.problem() {
+        return Err(RunError::Damaged(format!(
+            "{}: {problem}; adaptmc did not write it so: fly the run again into a new --out",
+            path.display()
+        )));
+    }
+    Ok(manifest)
+}
+
+/// Removes the log of the manifest at `manifest_file` once the manifest holds its parts.
+pub fn remove_log(manifest_file: &Path) -> Result<(), RunError> {
+    let log = manifest::log_file(manifest_file);
+    match std::fs::remove_file(&log) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(io_error(Op::Write, &log, &e)),
+        _ => Ok(()),
+    }
 }
 
 /// Reads a run directory's manifest.
@@ -692,6 +868,45 @@ pub fn new_run_id() -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_part_costs_a_line_of_the_log_not_a_rewrite_of_the_manifest() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = "[campaign]\nname = \"log\"\nsamples = 2000\nseed = 1\n\n[[controller]]\npreset = \"mrac\"\n";
+        let campaign = Campaign::from_toml("log.toml", text).unwrap();
+        let options = RunOptions::new(dir.path().join("run"), "r".into());
+        let mut writer = Writer::open(&campaign, &options, 1, &Silent).unwrap();
+        let file = writer.manifest_file.clone();
+        let before = std::fs::read(&file).unwrap();
+        let part = |k: usize| Part {
+            file: Part::file_for(k, k + 1),
+            scenarios: [k, k + 1],
+            rows: 1,
+            bytes: 0,
+            sha256: String::new(),
+        };
+        for k in 0..1000 {
+            writer.record(part(k)).unwrap();
+        }
+        assert_eq!(
+            std::fs::read(&file).unwrap(),
+            before,
+            "the manifest was rewritten"
+        );
+        let log = manifest::log_file(&file);
+        let lines = std::fs::read_to_string(&log).unwrap();
+        assert_eq!(lines.lines().count(), 1000);
+        assert_eq!(read_manifest_file(&file).unwrap().parts.len(), 1000);
+        // A line a kill cut short records nothing; the lines before it stand.
+        let mut f = std::fs::OpenOptions::new().append(true).open(&log).unwrap();
+        std::io::Write::write_all(&mut f, b"{\"file\": \"runs/par").unwrap();
+        let read = read_manifest_file(&file).unwrap();
+        assert_eq!(read.parts, (0..1000).map(part).collect::<Vec<_>>());
+        // Saved, the manifest holds every part and the log is gone.
+        writer.save().unwrap();
+        assert!(!log.exists());
+        assert_eq!(read_manifest_file(&file).unwrap().parts.len(), 1000);
+    }
 
     #[test]
     #[allow(clippy::single_range_in_vec_init)]

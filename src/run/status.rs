@@ -6,7 +6,10 @@ use std::path::{Path, PathBuf};
 
 use super::manifest::{Damage, Manifest, Shard};
 use super::{RunError, read_manifest, read_manifest_file};
+use crate::table::TableError;
+use crate::table::read::{column, read_columns};
 use crate::text;
+use arrow::array::{Int64Array, StringArray};
 
 /// The state of a run directory.
 #[derive(Clone, Debug)]
@@ -171,7 +174,7 @@ impl RunState {
                     } else {
                         "their scenarios"
                     },
-                    m.campaign_file,
+                    text::printable(&m.campaign_file),
                     overrides(m)
                 ));
                 return lines.join("\n");
@@ -206,7 +209,7 @@ impl RunState {
                     ));
                     lines.push(format!(
                         "resume with: adaptmc run {} --out {d} --resume{}",
-                        m.campaign_file,
+                        text::printable(&m.campaign_file),
                         overrides(m)
                     ));
                 }
@@ -241,7 +244,7 @@ impl RunState {
                 } else if let Some(m) = any {
                     lines.push(format!(
                         "finish a shard with: adaptmc run {} --out {d} --shard K/{count} --resume{}",
-                        m.campaign_file,
+                        text::printable(&m.campaign_file),
                         overrides(m)
                     ));
                 }
@@ -265,6 +268,7 @@ pub fn open_complete(dir: &Path) -> Result<(Manifest, Vec<PathBuf>), RunError> {
     state.refuse_damaged(dir)?;
     match state {
         RunState::Whole { manifest, .. } if manifest.is_complete() => {
+            check_rows(dir, &manifest)?;
             let parts = manifest.parts.iter().map(|p| dir.join(&p.file)).collect();
             Ok((*manifest, parts))
         }
@@ -274,6 +278,71 @@ pub fn open_complete(dir: &Path) -> Result<(Manifest, Vec<PathBuf>), RunError> {
             other.describe(dir)
         ))),
     }
+}
+
+/// Checks the rows of every part against the manifest: as many as it says, each a scenario
+/// of the part and a controller of the run, each scenario and controller once. With the
+/// manifest's own checks ([`Manifest::problem`]) this proves the runs table holds every
+/// scenario of the run exactly once per controller.
+pub fn check_rows(dir: &Path, manifest: &Manifest) -> Result<(), RunError> {
+    let controllers = &manifest.controllers;
+    for part in &manifest.parts {
+        let path = dir.join(&part.file);
+        let [first, end] = part.scenarios;
+        let mut seen = vec![false; (end - first) * controllers.len()];
+        let mut rows = 0usize;
+        let wrong = |what: String| {
+            TableError::Invalid(format!(
+                "{}: {what}, where the manifest lists scenarios {first} to {} with {}",
+                path.display(),
+                end - 1,
+                text::count(controllers.len(), "controller")
+            ))
+        };
+        // `failed` and `outcome` are read for their nulls only, which read_columns refuses.
+        let columns = ["scenario", "controller", "failed", "outcome"];
+        let read = read_columns(&path, &columns, |b| {
+            let scenario = column::<Int64Array>(b, "scenario")?;
+            let controller = column::<StringArray>(b, "controller")?;
+            for i in 0..b.num_rows() {
+                rows += 1;
+                let s = scenario.value(i);
+                let name = controller.value(i);
+                let k = usize::try_from(s)
+                    .ok()
+                    .filter(|s| (first..end).contains(s))
+                    .ok_or_else(|| wrong(format!("row {rows} is of scenario {s}")))?;
+                let c = controllers.iter().position(|n| n == name).ok_or_else(|| {
+                    wrong(format!(
+                        "row {rows} is of controller {:?}",
+                        text::printable(name).as_ref()
+                    ))
+                })?;
+                let at = (k - first) * controllers.len() + c;
+                if std::mem::replace(&mut seen[at], true) {
+                    return Err(wrong(format!(
+                        "scenario {s} with controller {name} is in more than one row"
+                    )));
+                }
+            }
+            Ok(())
+        });
+        let problem = match read {
+            Err(e) => Some(e.to_string()),
+            Ok(()) if rows != part.rows => Some(format!(
+                "{} holds {rows} rows where the manifest says {}",
+                path.display(),
+                part.rows
+            )),
+            Ok(()) => None,
+        };
+        if let Some(problem) = problem {
+            return Err(RunError::Damaged(format!(
+                "{problem}: the file was changed after adaptmc wrote it; fly the run again into a new --out"
+            )));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

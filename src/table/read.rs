@@ -22,7 +22,8 @@ pub struct RunsTable {
     pub failed: Vec<bool>,
     /// Each row's scenario fingerprint; `None` in tables written before it was stored.
     pub fingerprint: Vec<Option<String>>,
-    /// Every floating-point column by name; null as `None`.
+    /// Every numeric column by name (floating-point, and integer counts as floats); null as
+    /// `None`.
     pub floats: BTreeMap<String, Vec<Option<f64>>>,
 }
 
@@ -45,6 +46,7 @@ impl RunsTable {
         })?;
         for batch in ParquetRecordBatchReaderBuilder::try_new(file)?.build()? {
             let batch = plain_batch(&batch?)?;
+            check_never_null(&batch, path)?;
             let typed = |name: &str| {
                 batch
                     .column_by_name(name)
@@ -76,17 +78,19 @@ impl RunsTable {
                 );
             }
             for (field, column) in batch.schema().fields().iter().zip(batch.columns()) {
-                if field.data_type() != &DataType::Float64 {
+                let any = column.as_any();
+                let values: Vec<Option<f64>> = if let Some(v) = any.downcast_ref::<Float64Array>() {
+                    v.iter().collect()
+                } else if let Some(v) = any.downcast_ref::<Int64Array>() {
+                    // Counts (resets, substeps_max) are gated as numbers.
+                    v.iter().map(|v| v.map(|v| v as f64)).collect()
+                } else {
                     continue;
-                }
-                let values = column
-                    .as_any()
-                    .downcast_ref::<Float64Array>()
-                    .expect("a Float64 column");
+                };
                 self.floats
                     .entry(field.name().clone())
                     .or_default()
-                    .extend(values.iter());
+                    .extend(values);
             }
         }
         Ok(())
@@ -132,6 +136,7 @@ pub fn read_columns(
     for batch in builder.with_projection(mask).build()? {
         let batch = batch.map_err(|e| TableError::Invalid(format!("{}: {e}", path.display())))?;
         let batch = plain_batch(&batch)?;
+        check_never_null(&batch, path)?;
         for name in names {
             if batch.column_by_name(name).is_none() {
                 return Err(TableError::Invalid(format!(
@@ -141,6 +146,22 @@ pub fn read_columns(
             }
         }
         each(&batch)?;
+    }
+    Ok(())
+}
+
+/// A null where adaptmc always writes a value ([`super::runs::never_null`]) is an error, never
+/// read as a value (a null `failed` would read as false).
+fn check_never_null(batch: &RecordBatch, path: &Path) -> Result<(), TableError> {
+    for (field, column) in batch.schema().fields().iter().zip(batch.columns()) {
+        if column.null_count() > 0 && super::runs::never_null(field.name()) {
+            return Err(TableError::Invalid(format!(
+                "{}: column {} holds {} where adaptmc always writes a value: the file was changed after adaptmc wrote it",
+                path.display(),
+                field.name(),
+                crate::text::count(column.null_count(), "null")
+            )));
+        }
     }
     Ok(())
 }

@@ -202,6 +202,28 @@ pub fn schema() -> SchemaRef {
     Arc::new(Schema::new(fields))
 }
 
+/// Whether adaptmc writes a value in every row of the column `name`, so that a null there
+/// means another tool changed the file: the columns the schema declares non-null, the names
+/// and the outcome.
+pub fn never_null(name: &str) -> bool {
+    static NAMES: std::sync::LazyLock<Vec<String>> = std::sync::LazyLock::new(|| {
+        let named = [
+            "campaign",
+            "run_id",
+            "controller",
+            "command_kind",
+            "outcome",
+        ];
+        let schema = schema();
+        let declared = schema.fields().iter().filter(|f| !f.is_nullable());
+        declared
+            .map(|f| f.name().clone())
+            .chain(named.map(String::from))
+            .collect()
+    });
+    NAMES.iter().any(|n| n == name)
+}
+
 /// The rows as one record batch.
 pub fn batch(rows: &[Row<'_>]) -> Result<RecordBatch, TableError> {
     let arrays: Vec<ArrayRef> = COLUMNS

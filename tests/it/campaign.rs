@@ -358,8 +358,8 @@ fn a_run_never_writes_into_a_used_directory() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("already holds files"));
     assert_eq!(
         std::fs::read_dir(&other).unwrap().count(),
-        2,
-        "only its lock was added"
+        1,
+        "a refused run added a file"
     );
 }
 

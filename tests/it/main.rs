@@ -14,6 +14,7 @@ mod readme;
 mod reference;
 mod resume;
 mod rewrite;
+mod robust;
 mod support;
 mod table1;
 mod verdict;

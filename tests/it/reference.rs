@@ -1211,15 +1211,22 @@ fn reference(flight: &Flight, config: &SimConfig) -> Reference {
         None
     };
     let cutoff = flight.model.design.reference_bandwidth_rad_s;
+    // The error integrals and peaks of a run whose state went non-finite are +inf; of one
+    // whose law was too stiff to integrate, NaN (unknown past the stop).
+    let stopped = |v: f64| match flown.end {
+        End::NonFinite => f64::INFINITY,
+        End::IntegratorLimit => f64::NAN,
+        _ => v,
+    };
     let metrics = RunMetrics {
-        ise_theta: ise,
-        l2_e: e2.sqrt(),
-        max_abs_e: max_of(&|k| e(k).amax()),
+        ise_theta: stopped(ise),
+        l2_e: stopped(e2.sqrt()),
+        max_abs_e: stopped(max_of(&|k| e(k).amax())),
         max_abs_e_window,
-        max_abs_theta_error_rad: max_of(&|k| (k.xm[tracked] - k.x[tracked]).abs()),
-        max_abs_q: max_of(&|k| k.x[rate].abs()),
-        max_abs_u: max_of(&|k| k.u.amax()),
-        max_abs_du_rad_s: max_du,
+        max_abs_theta_error_rad: stopped(max_of(&|k| (k.xm[tracked] - k.x[tracked]).abs())),
+        max_abs_q: stopped(max_of(&|k| k.x[rate].abs())),
+        max_abs_u: stopped(max_of(&|k| k.u.amax())),
+        max_abs_du_rad_s: stopped(max_du),
         ultimate_bound_e: ultimate_bound,
         rho_bound: rho.unwrap_or(f64::NAN),
         rho_bound_note: rho.is_none().then_some("(the reference does not say why)"),

@@ -9,7 +9,7 @@ use std::time::Duration;
 use arrow::array::{Array, Int64Array, RecordBatch, StringArray};
 use arrow::compute::concat_batches;
 
-use crate::support::{adaptmc, column, parts, read, run_campaign};
+use crate::support::{adaptmc, column, copy_dir, parts, read, run_campaign};
 
 /// A campaign of two controllers whose runs take about a second on two cores, in parts of 256
 /// scenarios (700 scenarios: three parts).
@@ -328,19 +328,6 @@ fn a_damaged_part_is_found_by_status_refused_by_gate_and_flown_again_by_resume()
     }
 }
 
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let target = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &target);
-        } else {
-            std::fs::copy(e.path(), target).unwrap();
-        }
-    }
-}
-
 #[test]
 fn shards_flown_as_separate_processes_give_the_rows_and_summary_of_one_for_every_sampler() {
     let tmp = tempfile::tempdir().unwrap();
@@ -445,14 +432,21 @@ fn an_unfinished_shard_leaves_the_run_unmerged_until_it_is_done() {
 #[test]
 fn a_shard_finishing_while_another_checks_the_run_still_merges_it() {
     let tmp = tempfile::tempdir().unwrap();
-    let file = campaign(tmp.path(), "random", 1.0);
+    let file = campaign(tmp.path(), "random", 2.0);
     let out = tmp.path().join("run");
     run_ok(&file, &out, &["--shard", "0/2"]);
-    // The first shard's check, held open.
+    let mut last = start(&file, &out, &["--shard", "1/2", "--quiet"]);
+    // Once the second shard has joined the run (under the run's lock, released then), the
+    // first shard's check, held open.
+    let manifest = out.join("shards/1-of-2.json");
+    for _ in 0..1200 {
+        if manifest.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
     let lock = std::fs::File::open(out.join(".lock")).unwrap();
     lock.lock().unwrap();
-    let mut last = start(&file, &out, &["--shard", "1/2", "--quiet"]);
-    let manifest = out.join("shards/1-of-2.json");
     let complete =
         || std::fs::read_to_string(&manifest).is_ok_and(|t| t.contains("\"status\": \"complete\""));
     for _ in 0..1200 {

@@ -65,13 +65,22 @@ pub fn read(path: &Path) -> RecordBatch {
 }
 
 /// The part files of a run directory's runs table, in scenario order, as its manifest lists
-/// them.
+/// them with, for a run not complete, those its log (`manifest.parts.jsonl`) adds.
 pub fn parts(dir: &Path) -> Vec<std::path::PathBuf> {
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("manifest.json")).unwrap()).unwrap();
-    manifest["parts"]
-        .as_array()
-        .unwrap()
+    let mut parts: Vec<serde_json::Value> = manifest["parts"].as_array().unwrap().clone();
+    let log = std::fs::read_to_string(dir.join("manifest.parts.jsonl")).unwrap_or_default();
+    // Complete lines only: a kill may cut the last one short.
+    let complete = log.rsplit_once('\n').map_or("", |(lines, _)| lines);
+    for line in complete.lines() {
+        let part: serde_json::Value = serde_json::from_str(line).unwrap();
+        if !parts.contains(&part) {
+            parts.push(part);
+        }
+    }
+    parts.sort_by_key(|p| p["scenarios"][0].as_u64());
+    parts
         .iter()
         .map(|p| dir.join(p["file"].as_str().unwrap()))
         .collect()
@@ -91,4 +100,18 @@ pub fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> &'a T {
         .as_any()
         .downcast_ref::<T>()
         .unwrap_or_else(|| panic!("column {name} has another type"))
+}
+
+/// A copy of the directory tree `from` at `to`.
+pub fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), target).unwrap();
+        }
+    }
 }
