@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Reference values for the unit tests of src/campaign/dist.rs, src/stats.rs and
-src/campaign/sampler.rs.
+"""Reference values for the unit tests of src/campaign/dist.rs, src/stats.rs,
+src/sequential.rs and src/campaign/sampler.rs.
 
 The tests hold these numbers as constants; this script prints them again, every float as its
 repr (which reads back to the same f64), so anyone can regenerate and compare them (it takes
@@ -562,6 +562,59 @@ def sobol_t_values():
     print(f"pairs of the first 32 dimensions with t = 0 for every m <= 16: {pairs}")
 
 
+def sequential_bounds():
+    section(
+        "sequential.rs bounds_match_mpmath: (s, n, confidence, a, b, lower, upper, two-sided "
+        "lower, two-sided upper), Robbins' beta-binomial mixture at 50 digits, one-sided with the "
+        "prior Beta(a, b) restricted to one side of p"
+    )
+
+    def ln_lik(s, n, p):
+        return (s * mpmath.log(p) if s else 0) + ((n - s) * mpmath.log(1 - p) if n - s else 0)
+
+    def ln_below(s, n, p, a, b):
+        num = mpmath.betainc(a + s, b + n - s, 0, p)
+        return mpmath.log(num) - mpmath.log(mpmath.betainc(a, b, 0, p)) - ln_lik(s, n, p)
+
+    def ln_above(s, n, p, a, b):
+        num = mpmath.betainc(a + s, b + n - s, p, 1)
+        return mpmath.log(num) - mpmath.log(mpmath.betainc(a, b, p, 1)) - ln_lik(s, n, p)
+
+    def ln_two(s, n, p, a, b):
+        return mpmath.log(mpmath.beta(a + s, b + n - s) / mpmath.beta(a, b)) - ln_lik(s, n, p)
+
+    def crossing(f, lo, hi):
+        """Bisects [lo, hi] for where f turns from negative to non-negative."""
+        for _ in range(250):
+            mid = (lo + hi) / 2
+            if f(mid) < 0:
+                lo = mid
+            else:
+                hi = mid
+        return hi
+
+    tiny = mpf("1e-40")
+    cases = [
+        (0, 82, 0.95, 1, 19),
+        (0, 100, 0.9, 1, 1),
+        (3, 50, 0.95, 1, 19),
+        (17, 40, 0.99, 1, 9),
+        (5, 1000, 0.9, 1, 99),
+        (250, 1000, 0.95, 2, 3),
+        (40, 60, 0.9, 1, 1),
+    ]
+    for s, n, c, a, b in cases:
+        t = -mpmath.log(1 - mpf(c))
+        rate = mpf(s) / n
+        a, b = mpf(a), mpf(b)
+        upper = crossing(lambda p: ln_below(s, n, p, a, b) - t, max(rate, tiny), 1 - tiny)
+        lower = crossing(lambda p: t - ln_above(s, n, p, a, b), tiny, rate) if s else mpf(0)
+        two_lower = crossing(lambda p: t - ln_two(s, n, p, a, b), tiny, rate) if s else mpf(0)
+        two_upper = crossing(lambda p: ln_two(s, n, p, a, b) - t, rate, 1 - tiny) if s < n else mpf(1)
+        values = ", ".join(repr(float(v)) for v in (lower, upper, two_lower, two_upper))
+        print(f"({s}, {n}, {c}, {float(a)}, {float(b)}, {values}),")
+
+
 if __name__ == "__main__":
     print(f"scipy {__import__('scipy').__version__}, numpy {np.__version__}, mpmath {mpmath.__version__}")
     dists()
@@ -574,3 +627,4 @@ if __name__ == "__main__":
     order_statistics()
     quantiles()
     sobol_t_values()
+    sequential_bounds()

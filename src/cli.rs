@@ -209,6 +209,11 @@ pub struct GateArgs {
     /// Make a missing --baseline an error when a rule checks regressions, instead of SKIP.
     #[arg(long)]
     pub require_baseline: bool,
+    /// Decide failure-rate and regression rules with anytime-valid bounds, right however often
+    /// the runs were looked at while they were flown (a run stopped once its gates were
+    /// decided); quantile rules keep their fixed-n bounds.
+    #[arg(long)]
+    pub sequential: bool,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -276,6 +281,10 @@ pub struct PlanArgs {
     /// Failures allowed among the runs.
     #[arg(long, default_value_t = 0)]
     pub allowed_failures: u64,
+    /// A true failure rate to plan for: the expected runs to a decision when the gate is
+    /// decided as the runs come in (`gate --sequential`), and its chances of PASS and FAIL.
+    #[arg(long, value_parser = finite, allow_negative_numbers = true)]
+    pub rate: Option<f64>,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,

@@ -20,6 +20,7 @@ pub mod plot;
 pub mod report;
 pub mod reproduce;
 pub mod run;
+pub mod sequential;
 pub mod setting;
 pub mod sim;
 pub mod stats;

@@ -621,8 +621,14 @@ fn lerp(a: f64, b: f64, t: f64) -> f64 {
 // Exact distribution tails
 // ---------------------------------------------------------------------------------------------
 
+/// `P(X <= k)` for `X ~ Binomial(n, p)`, `n <= MAX_N`: the chance that a fixed plan of `n`
+/// runs at a true failure rate `p` sees at most `k` failures.
+pub fn binomial_cdf(k: u64, n: u64, p: f64) -> f64 {
+    binomial_tails(k, n, p).0
+}
+
 /// `(P(X <= k), P(X > k))` for `X ~ Binomial(n, p)`, `n <= MAX_N`.
-fn binomial_tails(k: u64, n: u64, p: f64) -> (f64, f64) {
+pub(crate) fn binomial_tails(k: u64, n: u64, p: f64) -> (f64, f64) {
     if k >= n || p <= 0.0 {
         return (1.0, 0.0);
     }

@@ -95,7 +95,18 @@ pub fn run(args: &GateArgs) -> Result<Exit> {
         ),
         None => None,
     };
-    let verdicts = gate::evaluate(&rules, &current, baseline.as_ref(), "give --baseline DIR")?;
+    let bounds = if args.sequential {
+        gate::Bounds::Sequential
+    } else {
+        gate::Bounds::Fixed
+    };
+    let verdicts = gate::evaluate(
+        &rules,
+        &current,
+        baseline.as_ref(),
+        "give --baseline DIR",
+        bounds,
+    )?;
     for v in &verdicts {
         if let Some(w) = &v.warning {
             eprintln!("warning: {w}");
@@ -110,7 +121,12 @@ pub fn run(args: &GateArgs) -> Result<Exit> {
         std::fs::write(path, junit_xml(&[suite]))
             .with_context(|| format!("writing {}", path.display()))?;
     }
-    let out = record(&args.dir, &manifest, args.baseline.as_deref(), &verdicts)?;
+    let mut out = record(&args.dir, &manifest, args.baseline.as_deref(), &verdicts)?;
+    out["bounds"] = json!(if args.sequential {
+        "sequential"
+    } else {
+        "fixed"
+    });
     if args.json {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
@@ -171,6 +187,7 @@ pub(super) fn verdict_json(v: &Verdict, dir: &Path) -> Value {
         "value": v.value.map(json_number),
         "p_value": v.p_value.map(json_number),
         "bound": v.bound.map(json_number),
+        "interval": v.interval.map(|b| b.map(json_number)),
         "limit": v.limit.map(json_number),
         "detail": v.detail,
         "newly_failing": v.newly_failing,
@@ -217,16 +234,39 @@ pub fn plan(args: &PlanArgs) -> Result<Exit> {
         let text = e.to_string().replace("max_rate", "--max-rate");
         anyhow::anyhow!(text.replacen("confidence", "--confidence", 1))
     })?;
+    if let Some(rate) = args.rate.filter(|r| !(0.0..=1.0).contains(r)) {
+        bail!("--rate {rate} is not a failure rate; give one in [0, 1]");
+    }
+    let (limit, confidence) = (args.max_rate, args.confidence);
+    // The sequential decision: with no failure, and at the rate asked for.
+    let clean = adaptmc::sequential::runs_to_pass(limit, confidence);
+    let at_rate = args
+        .rate
+        .map(|r| adaptmc::sequential::plan(r, limit, confidence, PLAN_CAP));
+    let fixed_pass = args
+        .rate
+        .map(|r| adaptmc::stats::binomial_cdf(args.allowed_failures, runs, r));
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&json!({
-                "max_rate": args.max_rate,
-                "confidence": args.confidence,
-                "allowed_failures": args.allowed_failures,
-                "runs": runs,
-            }))?
-        );
+        let mut out = json!({
+            "max_rate": args.max_rate,
+            "confidence": args.confidence,
+            "allowed_failures": args.allowed_failures,
+            "runs": runs,
+            "sequential_runs_without_failure": clean,
+            "sequential_prior": adaptmc::sequential::Prior::for_limit(limit).to_string(),
+        });
+        if let (Some(r), Some(p), Some(f)) = (args.rate, at_rate, fixed_pass) {
+            out["rate"] = json!(r);
+            out["fixed_pass"] = json!(f);
+            out["sequential"] = json!({
+                "expected_runs": p.expected_runs,
+                "pass": p.pass,
+                "fail": p.fail,
+                "undecided": p.undecided,
+                "cap": PLAN_CAP,
+            });
+        }
+        println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!(
             "{runs} runs with at most {} demonstrate a failure rate below {} at {}% \
@@ -235,6 +275,22 @@ pub fn plan(args: &PlanArgs) -> Result<Exit> {
             args.max_rate,
             args.confidence * 100.0
         );
+        println!(
+            "{clean} runs without a failure pass it with bounds valid at every run \
+             (gate --sequential: anytime-valid, {} mixture)",
+            adaptmc::sequential::Prior::for_limit(limit)
+        );
+        if let (Some(r), Some(p), Some(f)) = (args.rate, at_rate, fixed_pass) {
+            println!(
+                "at a true rate of {r}: the fixed plan flies {runs} runs and passes with chance \
+                 {f:.4}; sequentially, {:.1} runs to a decision on average, PASS {:.4}, FAIL \
+                 {:.4}, undecided after {PLAN_CAP} runs {:.4}",
+                p.expected_runs, p.pass, p.fail, p.undecided
+            );
+        }
     }
     Ok(Exit::Ok)
 }
+
+/// The most runs `plan --rate` follows a sequential decision for.
+const PLAN_CAP: u64 = 100_000;

@@ -115,6 +115,7 @@ fn night(
         &current,
         base.as_ref(),
         "no earlier complete night of this campaign (the first night)",
+        gate::Bounds::Fixed,
     )?;
     super::gate::record(
         &out,

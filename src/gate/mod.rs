@@ -149,6 +149,9 @@ pub struct Verdict {
     pub value: Option<f64>,
     /// The confidence bound compared with the limit, when there is one.
     pub bound: Option<f64>,
+    /// The lower and upper confidence bounds, when the rule has both (fixed-n or, with
+    /// [`Bounds::Sequential`], anytime-valid).
+    pub interval: Option<[f64; 2]>,
     /// The limit on the value; for a regression rule, the significance level the p-value
     /// is compared with.
     pub limit: Option<f64>,
@@ -176,6 +179,7 @@ impl Verdict {
             status: outcome.status,
             value: outcome.value,
             bound: outcome.bound,
+            interval: outcome.interval,
             limit: outcome.limit,
             p_value: None,
             detail: outcome.detail,
@@ -195,6 +199,7 @@ impl Verdict {
             status: Status::Error,
             value: None,
             bound: None,
+            interval: None,
             limit: None,
             p_value: None,
             detail: message,
@@ -325,11 +330,26 @@ pub fn uses_baseline(rules: &[Rule]) -> bool {
 
 /// Evaluates every rule on `current`; regression rules against `baseline`, or SKIP with
 /// `no_baseline` (the reason there is none) without one.
+/// Which bounds decide the rules with a confidence.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Bounds {
+    /// Exact bounds for the number of runs in the table (Clopper–Pearson, McNemar), valid when
+    /// the table's size was fixed before it was looked at.
+    #[default]
+    Fixed,
+    /// Anytime-valid bounds ([`crate::sequential`]), valid however often the runs were looked
+    /// at while they were flown: failure rates by a beta-binomial mixture with its prior's
+    /// mean at the rule's limit, regressions by a mixture on the discordant pairs. Quantile
+    /// rules keep their fixed-n bounds.
+    Sequential,
+}
+
 pub fn evaluate(
     rules: &[Rule],
     current: &RunsTable,
     baseline: Option<&RunsTable>,
     no_baseline: &str,
+    bounds: Bounds,
 ) -> Result<Vec<Verdict>, GateError> {
     let controllers = current.controllers();
     let mut verdicts = Vec::new();
@@ -350,20 +370,23 @@ pub fn evaluate(
                 Check::FailureRate { limit, confidence } => Verdict::new(
                     rule,
                     &controller,
-                    failure_rate(current, &controller, *limit, *confidence),
+                    failure_rate(current, &controller, *limit, *confidence, bounds),
                 ),
                 Check::Quantile {
                     metric,
                     q,
                     limit,
                     confidence,
-                } => Verdict::new(
-                    rule,
-                    &controller,
-                    quantile_check(current, &controller, metric, *q, *limit, *confidence)?,
-                ),
+                } => {
+                    let mut outcome =
+                        quantile_check(current, &controller, metric, *q, *limit, *confidence)?;
+                    if bounds == Bounds::Sequential && confidence.is_some() {
+                        outcome.detail += " (fixed-n: quantile rules have no sequential bounds)";
+                    }
+                    Verdict::new(rule, &controller, outcome)
+                }
                 Check::Regression { confidence } => match baseline {
-                    Some(base) => regression(rule, current, base, &controller, *confidence),
+                    Some(base) => regression(rule, current, base, &controller, *confidence, bounds),
                     None => Verdict::new(
                         rule,
                         &controller,
@@ -382,6 +405,7 @@ struct Outcome {
     status: Status,
     value: Option<f64>,
     bound: Option<f64>,
+    interval: Option<[f64; 2]>,
     limit: Option<f64>,
     detail: String,
 }
@@ -392,6 +416,7 @@ impl Outcome {
             status: Status::Skip,
             value: None,
             bound: None,
+            interval: None,
             limit: None,
             detail,
         }
@@ -407,7 +432,13 @@ fn beyond(limit: Limit, value: f64) -> bool {
     }
 }
 
-fn failure_rate(t: &RunsTable, controller: &str, limit: Limit, confidence: Option<f64>) -> Outcome {
+fn failure_rate(
+    t: &RunsTable,
+    controller: &str,
+    limit: Limit,
+    confidence: Option<f64>,
+    bounds: Bounds,
+) -> Outcome {
     let rows = t.rows_of(controller);
     let n = rows.len() as u64;
     let k = rows.iter().filter(|&&i| t.failed[i]).count() as u64;
@@ -427,12 +458,26 @@ fn failure_rate(t: &RunsTable, controller: &str, limit: Limit, confidence: Optio
             },
             value: Some(rate),
             bound: None,
+            interval: None,
             limit: Some(threshold),
             detail: failures,
         };
     };
-    let upper = clopper_pearson_upper(k, n, c).unwrap_or(1.0);
-    let lower = clopper_pearson_lower(k, n, c).unwrap_or(0.0);
+    let (upper, lower, kind) = match bounds {
+        Bounds::Fixed => (
+            clopper_pearson_upper(k, n, c).unwrap_or(1.0),
+            clopper_pearson_lower(k, n, c).unwrap_or(0.0),
+            "one-sided".to_string(),
+        ),
+        Bounds::Sequential => {
+            let prior = crate::sequential::Prior::for_limit(threshold);
+            (
+                crate::sequential::upper_bound(k, n, c, prior),
+                crate::sequential::lower_bound(k, n, c, prior),
+                format!("anytime-valid one-sided ({prior} mixture)"),
+            )
+        }
+    };
     // The limit itself passes, as with quantile rules: max = 0.01 allows a rate of 0.01.
     let (status, bound) = match limit {
         Limit::Max(v) if upper <= v => (Status::Pass, upper),
@@ -443,7 +488,7 @@ fn failure_rate(t: &RunsTable, controller: &str, limit: Limit, confidence: Optio
         Limit::Min(_) => (Status::Inconclusive, lower),
     };
     let needed = match (status, limit) {
-        (Status::Inconclusive, Limit::Max(v)) if v > 0.0 && v < 1.0 => {
+        (Status::Inconclusive, Limit::Max(v)) if v > 0.0 && v < 1.0 && bounds == Bounds::Fixed => {
             crate::stats::runs_needed(v, c, k)
                 .map(|runs| {
                     format!(
@@ -456,13 +501,14 @@ fn failure_rate(t: &RunsTable, controller: &str, limit: Limit, confidence: Optio
         _ => String::new(),
     };
     let detail = format!(
-        "{failures}; {:.0}% one-sided bounds [{lower:.4}, {upper:.4}]{needed}",
+        "{failures}; {:.0}% {kind} bounds [{lower:.4}, {upper:.4}]{needed}",
         c * 100.0
     );
     Outcome {
         status,
         value: Some(rate),
         bound: Some(bound),
+        interval: Some([lower, upper]),
         limit: Some(threshold),
         detail,
     }
@@ -528,6 +574,7 @@ fn quantile_check(
             status,
             value: Some(observed),
             bound: None,
+            interval: None,
             limit: Some(threshold),
             detail: of,
         });
@@ -566,6 +613,7 @@ fn quantile_check(
         status,
         value: Some(observed),
         bound,
+        interval: lower.zip(upper).map(|(l, u)| [l, u]),
         limit: Some(threshold),
         detail,
     })
@@ -577,6 +625,7 @@ fn regression(
     base: &RunsTable,
     controller: &str,
     confidence: f64,
+    bounds: Bounds,
 ) -> Verdict {
     let (now, then) = (current.rows_of(controller), base.rows_of(controller));
     if then.is_empty() {
@@ -600,10 +649,17 @@ fn regression(
                 }
             }
             let (only_now, only_then) = (newly_failing.len() as u64, newly_passing.len() as u64);
+            let (p, test) = match bounds {
+                Bounds::Fixed => (mcnemar_exact_greater(only_then, only_now), "exact McNemar"),
+                Bounds::Sequential => (
+                    crate::sequential::discordant_p_value(only_now, only_then),
+                    "anytime-valid mixture test",
+                ),
+            };
             (
-                mcnemar_exact_greater(only_then, only_now),
+                p,
                 format!(
-                    "exact McNemar on the same scenarios: {only_now} newly failing{}, \
+                    "{test} on the same scenarios: {only_now} newly failing{}, \
                      {only_then} newly passing{}",
                     listed(current, &newly_failing),
                     listed(current, &newly_passing)
@@ -612,7 +668,14 @@ fn regression(
         }
         Err(why) => (
             fisher_exact_greater(k_then, n_then, k_now, n_now).unwrap_or(1.0),
-            format!("Fisher exact, unpaired: {why}"),
+            format!(
+                "Fisher exact, unpaired{}: {why}",
+                if bounds == Bounds::Sequential {
+                    " (fixed-n: unpaired runs have no sequential test)"
+                } else {
+                    ""
+                }
+            ),
         ),
     };
     let status = if p < alpha {
@@ -635,6 +698,7 @@ fn regression(
         status,
         value: Some(k_now as f64 / n_now.max(1) as f64),
         bound: None,
+        interval: None,
         limit: Some(alpha),
         detail: format!(
             "now {k_now}/{n_now}, baseline {k_then}/{n_then}; {test}; one-sided p = {p:.3e} \
@@ -796,7 +860,7 @@ mod tests {
     }
 
     fn verdict(check: Check, t: &RunsTable, base: Option<&RunsTable>) -> Verdict {
-        let mut v = evaluate(&[rule(check)], t, base, "none given").unwrap();
+        let mut v = evaluate(&[rule(check)], t, base, "none given", Bounds::Fixed).unwrap();
         assert_eq!(v.len(), 1);
         v.remove(0)
     }

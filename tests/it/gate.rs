@@ -434,6 +434,55 @@ fn plan_gives_the_exact_binomial_run_counts() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--max-rate"));
 }
 
+/// A run's gates decided again with anytime-valid bounds: the smoke run's 50 clean runs pass
+/// "rate ≤ 5 % at 90 %" with Clopper–Pearson (45 suffice) but not sequentially, where the
+/// bound needs more runs; the JSON names the bounds and gives both ends of each.
+#[test]
+fn sequential_bounds_need_more_runs_than_a_fixed_plan_and_say_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = run_smoke(tmp.path(), "smoke", &[]);
+    let rule = rules(
+        tmp.path(),
+        "[[gate]]\ncontroller = \"ocm-cov\"\nmetric = \"failure_rate\"\nmax = 0.05\nconfidence = 0.9\n",
+    );
+    let (code, fixed) = gate(&dir, &rule, &[]);
+    assert_eq!(
+        (code, statuses(&fixed)),
+        (Some(0), vec!["PASS".to_string()])
+    );
+    assert_eq!(fixed["bounds"], "fixed");
+    let (code, sequential) = gate(&dir, &rule, &["--sequential"]);
+    assert_eq!(
+        (code, statuses(&sequential)),
+        (Some(1), vec!["INCONCLUSIVE".to_string()])
+    );
+    assert_eq!(sequential["bounds"], "sequential");
+    let verdict = &sequential["verdicts"][0];
+    let upper = verdict["interval"][1].as_f64().unwrap();
+    let want =
+        adaptmc::sequential::upper_bound(0, 50, 0.9, adaptmc::sequential::Prior::matched(0.05));
+    assert_eq!(upper, want);
+    assert!(upper > 0.05, "{verdict}");
+    assert!(
+        verdict["detail"]
+            .as_str()
+            .unwrap()
+            .contains("anytime-valid")
+    );
+    let plan = adaptmc_json(&[
+        "plan",
+        "--max-rate",
+        "0.05",
+        "--confidence",
+        "0.9",
+        "--json",
+    ]);
+    assert_eq!(plan["runs"], 45);
+    let clean = plan["sequential_runs_without_failure"].as_u64().unwrap();
+    assert!(clean > 50, "{plan}");
+    assert_eq!(clean, adaptmc::sequential::runs_to_pass(0.05, 0.9));
+}
+
 /// Runs `adaptmc nightly` in `root` (which holds campaigns/); returns (exit code, stdout).
 fn nightly(root: &Path, date: &str) -> (Option<i32>, String) {
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_adaptmc"))
