@@ -627,8 +627,9 @@ pub fn binomial_cdf(k: u64, n: u64, p: f64) -> f64 {
     binomial_tails(k, n, p).0
 }
 
-/// `(P(X <= k), P(X > k))` for `X ~ Binomial(n, p)`, `n <= MAX_N`.
-pub(crate) fn binomial_tails(k: u64, n: u64, p: f64) -> (f64, f64) {
+/// `(P(X <= k), P(X > k))` for `X ~ Binomial(n, p)`, `n <= MAX_N`, each to full relative
+/// precision (the smaller of the two is summed, not taken as 1 minus the other).
+pub fn binomial_tails(k: u64, n: u64, p: f64) -> (f64, f64) {
     if k >= n || p <= 0.0 {
         return (1.0, 0.0);
     }

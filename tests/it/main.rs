@@ -15,6 +15,7 @@ mod reference;
 mod resume;
 mod rewrite;
 mod robust;
+mod sequential;
 mod support;
 mod table1;
 mod verdict;
