@@ -10,9 +10,12 @@ use adaptmc::text::count;
 
 pub fn status(dir: &std::path::Path) -> Result<Exit> {
     let state = RunState::read(dir)?;
-    if state.is_complete() {
-        // A complete run's rows are checked against its manifest, as every reader does.
-        run::open_complete(dir)?;
+    if let RunState::Whole { manifest, .. } = &state
+        && state.is_complete()
+    {
+        // A complete run's rows are checked against its manifest, as every reader does (its
+        // parts' checksums were verified by `read`).
+        run::status::check_rows(dir, manifest)?;
     }
     println!("{}: {}", dir.display(), state.describe(dir));
     Ok(if !state.damage().is_empty() {
